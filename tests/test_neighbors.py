@@ -8,23 +8,33 @@ from wcmps.neighbors import NeighborList, brute_force_pairs, make_grid
 
 @settings(max_examples=40, deadline=None)
 @given(st.integers(1, 250), st.sampled_from([2, 3]), st.lists(st.booleans(), min_size=3, max_size=3),
-       st.integers(0, 2**31 - 1), st.floats(0.05, 0.3))
-def test_neighbor_list_equals_brute_force(n, dim, periodic, seed, cutoff):
+       st.integers(0, 2**31 - 1), st.floats(0.05, 0.3), st.sampled_from([1, 2, 3]),
+       st.integers(1, 20))
+def test_neighbor_list_equals_brute_force(n, dim, periodic, seed, cutoff, reach, cap):
+    """Any cell size (cutoff/reach) and any starting number of slots per particle: a build
+    that overflows them runs again; a second build after the particles moved reuses the
+    buffer."""
     rng = np.random.default_rng(seed)
     lo = np.zeros(dim)
     hi = np.array([1.0, 1.3, 0.9][:dim])
     periodic = periodic[:dim]
     x = lo + rng.random((n, dim)) * (hi - lo) * 0.999999
-    grid = make_grid(lo, hi, periodic, cutoff) if all(
+    grid = make_grid(lo, hi, periodic, cutoff, reach) if all(
         (not p) or h >= 3 * cutoff for p, h in zip(periodic, hi)) else None
     if grid is None:
         return
     nl = NeighborList(grid, cutoff, 0.0)
-    order = nl.sort_order(x)
-    x = x[order]
-    nl.build(x, np.zeros(n, np.uint8))
-    got = {(i, int(j)) for i in range(n) for j in nl.pairs_of(i)}
-    assert got == brute_force_pairs(x, cutoff, hi - lo, periodic)
+    nl.cap = cap
+    for _ in range(2):
+        order = nl.sort_order(x)
+        x = x[order]
+        nl.build(x, np.zeros(n, np.uint8))
+        got = {(i, int(j)) for i in range(n) for j in nl.pairs_of(i)}
+        assert got == brute_force_pairs(x, cutoff, hi - lo, periodic)
+        x = np.clip(x + 0.02 * rng.standard_normal(x.shape), lo, hi * 0.999999)
+        for d, per in enumerate(periodic):
+            if per:
+                x[:, d] = np.mod(x[:, d], hi[d])
 
 
 def test_boundary_particles_list_only_fluid():

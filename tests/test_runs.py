@@ -93,10 +93,13 @@ def test_escaped_particles_stop_or_are_removed():
 
 def test_validate_writes_metrics_report_and_plots(tmp_path, capsys):
     out = tmp_path / "ko"
-    code = run_cli("validate", "koshizuka_oka", "--quick", "-o", out)
+    code = run_cli("validate", "koshizuka_oka", "--quick", "-o", out, "--set", "time.end=0.25")
     result = json.loads((out / "metrics.json").read_text())
     assert code == (0 if result["pass"] else 1)
     assert result["case"] == "koshizuka_oka"
+    assert result["run"]["overrides"] == ["time.end=0.25"] and "`time.end=0.25`" in (
+        out / "report.md").read_text()
+    assert "end = 0.25" in (out / "case.resolved.toml").read_text()
     for m in result["metrics"].values():
         assert {"value", "tolerance", "pass"} <= set(m)
         assert m["pass"] == (m["value"] <= m["tolerance"])

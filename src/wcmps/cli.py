@@ -121,7 +121,7 @@ def cmd_validate(a) -> int:
         _threads(a.threads)
         summary = {}
         for name in registry.CASES:
-            r = registry.run(name, root / name, quick=a.quick)
+            r = registry.run(name, root / name, quick=a.quick, overrides=tuple(a.set or ()))
             summary[name] = r["pass"]
             print(f"{name:20s} {'PASS' if r['pass'] else 'FAIL'}", flush=True)
         return 0 if all(summary.values()) else 1
@@ -131,7 +131,7 @@ def cmd_validate(a) -> int:
         return 0
     out = Path(a.output or f"validation/{a.name}")
     _threads(a.threads)
-    result = registry.run(a.name, out, quick=a.quick)
+    result = registry.run(a.name, out, quick=a.quick, overrides=tuple(a.set or ()))
     print(json.dumps(result, indent=2))
     return 0 if result["pass"] else 1
 
@@ -240,6 +240,8 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--all", action="store_true", help="run every case into OUT/NAME")
     v.add_argument("--quick", action="store_true", help="coarse, short version (for tests)")
     v.add_argument("--threads", type=int)
+    v.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
+                   help="change the shipped case (e.g. particles.l0=0.025); recorded in metrics.json")
     v.set_defaults(func=cmd_validate)
     pr = sub.add_parser("profiles", help="free-surface and bed profiles of a run at given times")
     pr.add_argument("output")

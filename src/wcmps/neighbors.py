@@ -6,8 +6,14 @@ positions x* and at the following steps too, so one build serves several steps (
 still test ``r < r_e``). Boundary particles (walls, dummies) only list fluid neighbours:
 their mutual contributions are constant and never needed per step.
 
+Cells are half the cutoff wide and the search looks two cells each way: the 5×5 stencil
+covers 1.56 times the area of the cutoff circle where 3×3 cells of the full cutoff cover 2.9
+times. The list is written in one sweep into a padded buffer of ``cap`` slots per particle
+and compacted in place; a particle with more neighbours than ``cap`` makes that build run
+again with a larger ``cap``.
+
 Periodic directions use the minimum-image convention; a periodic length must hold at least
-three cells so that no pair is listed twice.
+three cutoffs so that no pair is listed twice.
 """
 
 from __future__ import annotations
@@ -31,10 +37,12 @@ class Grid:
     box: np.ndarray  # (3,) domain lengths (used for periodic images)
     periodic: np.ndarray  # (3,) bool
     dim: int
+    reach: int  # cells searched each way: the cutoff spans this many cells
 
 
-def make_grid(lo, hi, periodic, cutoff: float) -> Grid:
-    """Cells of size >= cutoff; along periodic dims the size divides the period exactly."""
+def make_grid(lo, hi, periodic, cutoff: float, reach: int = 2) -> Grid:
+    """Cells of size cutoff/reach; along periodic dims the last cell absorbs the remainder
+    of the period."""
     dim = len(lo)
     lo3 = np.zeros(3)
     box = np.ones(3)
@@ -43,7 +51,7 @@ def make_grid(lo, hi, periodic, cutoff: float) -> Grid:
     lo3[:dim] = lo
     box[:dim] = np.asarray(hi, float) - np.asarray(lo, float)
     per[:dim] = periodic
-    cell = cutoff
+    cell = cutoff / reach
     for d in range(dim):
         if per[d]:
             k = int(math.floor(box[d] / cutoff))
@@ -57,7 +65,7 @@ def make_grid(lo, hi, periodic, cutoff: float) -> Grid:
     for d in range(dim):
         # floor + 1 so that a particle exactly on the upper face still has a cell.
         nc[d] = int(math.floor(box[d] / cell)) + 1 if not per[d] else int(math.floor(box[d] / cell))
-    return Grid(lo=lo3, cell=cell, nc=nc, box=box, periodic=per, dim=dim)
+    return Grid(lo=lo3, cell=cell, nc=nc, box=box, periodic=per, dim=dim, reach=reach)
 
 
 @njit(inline="always", cache=True)
@@ -137,39 +145,52 @@ def _wrap(c, nc, periodic):
 
 
 @njit(parallel=True, cache=True)
-def _pairs(x, kind, coords, order, start, nc, box, periodic, dim, rc2, offsets, nbr, count_only):
-    """Count (count_only) or write the neighbours of every particle, gathering into i."""
+def _pairs(x, kind, coords, order, start, nc, reach, box, periodic, dim, rc2, cap, nbr):
+    """Write the neighbours of particle i to ``nbr[i*cap:]`` (at most ``cap`` of them) and
+    return the full counts."""
     n = x.shape[0]
     counts = np.zeros(n, dtype=np.int64)
-    zr = 1 if dim == 3 else 0
+    zr = reach if dim == 3 else 0
     for i in prange(n):
         cnt = 0
         bnd = kind[i] != FLUID
-        base = 0 if count_only else offsets[i]
+        base = i * cap
         for dz in range(-zr, zr + 1):
             cz = _wrap(coords[i, 2] + dz, nc[2], periodic[2])
             if cz < 0:
                 continue
-            for dy in range(-1, 2):
+            for dy in range(-reach, reach + 1):
                 cy = _wrap(coords[i, 1] + dy, nc[1], periodic[1])
                 if cy < 0:
                     continue
-                for dx in range(-1, 2):
+                row = nc[0] * (cy + nc[1] * cz)
+                for dx in range(-reach, reach + 1):
                     cx = _wrap(coords[i, 0] + dx, nc[0], periodic[0])
                     if cx < 0:
                         continue
-                    c = cx + nc[0] * (cy + nc[1] * cz)
+                    c = cx + row
                     for jj in range(start[c], start[c + 1]):
                         j = order[jj]
                         if j == i or (bnd and kind[j] != FLUID):
                             continue
                         rx, ry, rz = pair_vector(x, i, j, dim, box, periodic)
                         if rx * rx + ry * ry + rz * rz < rc2:
-                            if not count_only:
+                            if cnt < cap:
                                 nbr[base + cnt] = j
                             cnt += 1
         counts[i] = cnt
     return counts
+
+
+@njit(cache=True)
+def _compact(nbr, cap, counts, offsets):
+    """Padded rows → CSR in place. Row i moves from i*cap down to offsets[i] <= i*cap, so a
+    forward copy never overwrites a row not yet moved."""
+    for i in range(counts.shape[0]):
+        src, dst = i * cap, offsets[i]
+        if src != dst:
+            for k in range(counts[i]):
+                nbr[dst + k] = nbr[src + k]
 
 
 class NeighborList:
@@ -182,6 +203,10 @@ class NeighborList:
         self.start = np.zeros(1, dtype=np.int64)
         self.nbr = np.zeros(0, dtype=np.uint32)
         self.x_built: np.ndarray | None = None
+        if grid.cell * grid.reach < re + skin:
+            raise ValueError(f"cells of {grid.cell:g} x {grid.reach} do not span the cutoff "
+                             f"{re + skin:g}")
+        self.cap = 16  # slots per particle in the padded build; the first build raises it
         self._coords = np.zeros((0, 3), dtype=np.int32)
 
     def sort_order(self, x: np.ndarray) -> np.ndarray:
@@ -202,17 +227,22 @@ class NeighborList:
     def build(self, x: np.ndarray, kind: np.ndarray) -> None:
         """Build the list at positions x (any order; cell order gives the best locality)."""
         g = self.grid
+        n = len(x)
         coords = self._cell_coords(x)
         order, start = _counting_sort(coords, g.nc)
         rc2 = (self.re + self.skin) ** 2
-        counts = _pairs(x, kind, coords, order, start, g.nc, g.box, g.periodic, g.dim, rc2,
-                        self.start, self.nbr, True)
-        offsets = np.zeros(len(x) + 1, dtype=np.int64)
+        while True:
+            if self.nbr.shape[0] < n * self.cap:
+                self.nbr = np.empty(n * self.cap, dtype=np.uint32)
+            counts = _pairs(x, kind, coords, order, start, g.nc, g.reach, g.box, g.periodic,
+                            g.dim, rc2, self.cap, self.nbr)
+            most = int(counts.max()) if n else 0
+            if most <= self.cap:
+                break
+            self.cap = most + most // 8 + 4
+        offsets = np.zeros(n + 1, dtype=np.int64)
         np.cumsum(counts, out=offsets[1:])
-        if self.nbr.shape[0] < offsets[-1]:
-            self.nbr = np.empty(int(offsets[-1] * 1.1) + 16, dtype=np.uint32)
-        _pairs(x, kind, coords, order, start, g.nc, g.box, g.periodic, g.dim, rc2, offsets, self.nbr,
-               False)
+        _compact(self.nbr, self.cap, counts, offsets)
         self.start = offsets
         self.x_built = x.copy()
 

@@ -109,7 +109,7 @@ def poiseuille_profile(sim) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
     f = m.particles.kind == FLUID
     y, u = m.particles.x[f, 1], m.particles.u[f, 0]
     G, mu = m.case.physics.gravity[0] * m.water.density, m.water.viscosity
-    h = 0.5 * (m.case.fluid[0].max[1] - m.case.fluid[0].min[1])
+    h = 0.5 * (max(f.max[1] for f in m.case.fluid) - min(f.min[1] for f in m.case.fluid))
     exact = G * (h * h - y * y) / (2 * mu)
     umax = G * h * h / (2 * mu)
     err = math.sqrt(np.mean((u - exact) ** 2)) / umax
@@ -142,6 +142,22 @@ def _poiseuille(sim, out: Path, quick: bool) -> dict:
     return metrics
 
 
+def plug_edge(d: np.ndarray, u: np.ndarray) -> float:
+    """Plug edge of a Bingham profile u(d), d the distance from the wall: the vertex x_e of
+    the least-squares fit u = u_p − A (x_e − d)² for d < x_e, u = u_p beyond (the analytic
+    form of cases.md V2, whose shear rate vanishes at x_e). A threshold such as "where u
+    reaches 99 % of the plug speed" reads even the exact profile 0.03 short of the edge and
+    cannot resolve less than one spacing."""
+    best, edge = np.inf, float(d.max())
+    for xe in np.linspace(0.0, float(d.max()), 2001)[1:]:
+        basis = np.column_stack([np.ones_like(d), -np.clip(xe - d, 0.0, None) ** 2])
+        coef, *_ = np.linalg.lstsq(basis, u, rcond=None)
+        r = float(np.sum((basis @ coef - u) ** 2))
+        if r < best:
+            best, edge = r, float(xe)
+    return edge
+
+
 def _poiseuille_bingham(sim, out: Path, quick: bool) -> dict:
     """Plug speed and plug edge against cases.md V2 (Bingham)."""
     m = sim.model
@@ -149,14 +165,11 @@ def _poiseuille_bingham(sim, out: Path, quick: bool) -> dict:
     f = m.particles.kind == FLUID
     y, u = m.particles.x[f, 1], m.particles.u[f, 0]
     G, mu, tau = m.case.physics.gravity[0] * mat.density, mat.viscosity, mat.yield_stress
-    h = 0.5 * (m.case.fluid[0].max[1] - m.case.fluid[0].min[1])
+    h = 0.5 * (max(f.max[1] for f in m.case.fluid) - min(f.min[1] for f in m.case.fluid))
     plug_speed = (h * G - tau) ** 2 / (2 * mu * G)
     edge_exact = h - tau / G  # distance of the plug edge from the wall
-    # Plug edge read off the profile: where u first reaches 99 % of the plug speed, from the wall.
     d = h - np.abs(y)
-    o = np.argsort(d)
-    reached = u[o] >= 0.99 * u.max()
-    edge = float(d[o][np.argmax(reached)])
+    edge = plug_edge(d, u)
     xw = np.linspace(0, h, 200)
     exact = np.where(xw < edge_exact, (G * (h * xw - xw**2 / 2) - tau * xw) / mu, plug_speed)
     overlay(out / "profile.png", "Bingham Poiseuille flow", "distance from the wall", "u",
@@ -446,21 +459,25 @@ CASES: dict[str, Validation] = {
 }
 
 
-def run(name: str, out: Path, quick: bool = False) -> dict:
+def run(name: str, out: Path, quick: bool = False, overrides: tuple[str, ...] = ()) -> dict:
+    """Run validation ``name`` into ``out``; ``overrides`` (``section.key=value``, applied
+    after the quick ones) change the shipped case, e.g. its spacing."""
     if name not in CASES:
         raise WcmpsError(f"unknown validation case '{name}'; `wcmps validate --list` lists them")
     v = CASES[name]
     case_file = cases_dir() / v.case
-    sim = simulate(case_file, out, list(v.quick) if quick else [])
+    sim = simulate(case_file, out, (list(v.quick) if quick else []) + list(overrides))
     metrics = v.evaluate(sim, out, quick)
     passed = all(mv.get("pass", True) for mv in metrics.values() if isinstance(mv, dict))
     result = {"case": name, "pass": passed, "metrics": metrics,
               "run": {"l0": sim.model.l0, "particles": sim.model.particles.n,
                       "steps": sim.model.steps, "wall_time_s": sim.stats["wall_time_s"],
-                      "quick": quick}}
+                      "quick": quick, "overrides": list(overrides)}}
     atomic_write_text(out / "metrics.json", json.dumps(result, indent=2) + "\n")
-    lines = [f"# Validation: {name}", "", v.summary, "", f"Result: {'PASS' if passed else 'FAIL'}",
-             "", "| metric | value | tolerance | pass |", "|---|---|---|---|"]
+    lines = [f"# Validation: {name}", "", v.summary, ""]
+    if overrides:
+        lines += ["Case changed with: " + ", ".join(f"`{o}`" for o in overrides), ""]
+    lines += [f"Result: {'PASS' if passed else 'FAIL'}", "", "| metric | value | tolerance | pass |", "|---|---|---|---|"]
     for k, mv in metrics.items():
         if isinstance(mv, dict) and "value" in mv:
             lines.append(f"| {k} | {mv['value']:.4g} | {mv.get('tolerance', '—')} | "
