@@ -196,8 +196,16 @@ class Model:
                          f"{int(P.id[k])} at {P.x[k].round(4).tolist()} with velocity "
                          f"{P.u[k].round(3).tolist()} m/s") from None
         self.force_rebuild = False
+        self._refresh_fluid_rows()
         if hasattr(self, "_dummy_map"):
             self._refresh_boundary_rows()
+
+    def _refresh_fluid_rows(self) -> None:
+        """Row lists of the fluid and of the sediment particles (rows change when sorted)."""
+        P = self.particles
+        fluid = P.kind == FLUID
+        self.fluid_rows = np.nonzero(fluid)[0].astype(np.int32)
+        self.sediment_rows = np.nonzero(fluid & (P.phase == SEDIMENT))[0].astype(np.int32)
 
     def _outside_domain(self) -> np.ndarray:
         """Rows outside the domain box along its non-periodic axes."""
@@ -298,10 +306,11 @@ class Model:
         """
         P, g, ph = self.particles, self.grid, self.case.physics
         water_too = for_output or self.rheology.needs_strain_rate or self.sps is not None
-        material_state(P.x, P.u, P.p, P.kind, P.phase, self.nlist.start, self.nlist.nbr, self.re,
-                       self.n0, self.dim, g.box, g.periodic, ph.wall_strain_rate == "mirrored",
+        material_state(self.fluid_rows if water_too else self.sediment_rows, P.x, P.u, P.p,
+                       P.kind, P.phase, self.nlist.start, self.nlist.nbr, self.re, self.n0,
+                       self.dim, g.box, g.periodic, ph.wall_strain_rate == "mirrored",
                        ph.strain_rate == "deviatoric", self.rho_sat, self.water.density,
-                       water_too, P.e_mag, P.conc, P.p_s, P.rho)
+                       P.e_mag, P.conc, P.p_s, P.rho)
         if water_too:  # otherwise the water's η is the constant set at start
             self.rheology.effective_viscosity(P.e_mag, P.kind, P.phase, P.eta)
         if self.mu_i is not None:

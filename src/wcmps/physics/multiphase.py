@@ -26,30 +26,26 @@ def blended_density(conc, rho_sat, rho_w):
 
 
 @njit(parallel=True, fastmath=True, cache=True)
-def material_state(x, u, p, kind, phase, start, nbr, re, n0, dim, box, periodic, mirror,
-                   deviatoric, rho_sat, rho_w, water_too, e_mag, conc, p_smooth, rho):
-    """For every fluid particle: |E| (§7), C_i = Σ_sed W / Σ_fluid W (§3, 0 without fluid
-    neighbours), p̃_i = max(0, Σ p_j W / Σ W) over fluid neighbours (§8.1, p_i without
-    them), and ρ_i of sediment particles (§3). Boundary rows get 0 (ρ untouched). Water
-    particles are skipped unless ``water_too``: a Newtonian water without SPS needs none of
-    these, so the step leaves them to the snapshots."""
-    n = x.shape[0]
+def material_state(rows, x, u, p, kind, phase, start, nbr, re, n0, dim, box, periodic, mirror,
+                   deviatoric, rho_sat, rho_w, e_mag, conc, p_smooth, rho):
+    """For the fluid particles ``rows``: |E| (§7), C_i = Σ_sed W / Σ_fluid W (§3, 0 without
+    fluid neighbours), p̃_i = max(0, Σ p_j W / Σ W) over fluid neighbours (§8.1, p_i without
+    them), and ρ_i of sediment particles (§3). Boundary rows keep their zeros.
+
+    ``rows`` lists the particles to update (all fluid rows, or only the sediment when a
+    Newtonian water without SPS needs none of this): looping over them, rather than over
+    all rows skipping the others, shares the work evenly between threads, since a spatial
+    sort puts the bed in one block of rows."""
     re2 = re * re
-    for i in prange(n):
-        if kind[i] != FLUID:
-            e_mag[i] = 0.0
-            conc[i] = 0.0
-            p_smooth[i] = 0.0
-            continue
-        if not water_too and phase[i] != SEDIMENT:
-            continue
+    for k in prange(rows.shape[0]):
+        i = rows[k]
         cg = dim / n0
         g = ZERO9
         sw = 0.0
         ss = 0.0
         sp = 0.0
-        for k in range(start[i], start[i + 1]):
-            j = nbr[k]
+        for kk in range(start[i], start[i + 1]):
+            j = nbr[kk]
             rx, ry, rz = pair_vector(x, i, j, dim, box, periodic)
             r2 = rx * rx + ry * ry + rz * rz
             if r2 >= re2:
