@@ -3,6 +3,10 @@
 
 The same process also times a reference pass (one gather over the neighbour list summing
 W(r_ij)); the step's cost in reference passes does not drift with the machine's load.
+
+The machine's load changes within seconds, so each figure is the median over ``repeats``
+blocks of ``steps`` steps, and the thread counts alternate block by block: a burst of load
+then hits one block of each count rather than all the blocks of one.
 """
 
 from __future__ import annotations
@@ -78,25 +82,32 @@ def _stage_shares(model: Model, steps: int) -> dict[str, float]:
 
 
 def run_bench(sizes=(100_000,), steps: int = 50, threads=(1, 2), warmup: int = 10,
-              cases=tuple(CASES)) -> dict:
-    results = {"machine_threads": numba.config.NUMBA_NUM_THREADS, "steps": steps, "cases": []}
+              cases=tuple(CASES), repeats: int = 3) -> dict:
+    results = {"machine_threads": numba.config.NUMBA_NUM_THREADS, "steps": steps,
+               "repeats": repeats, "cases": []}
+    threads = [th for th in threads if th <= numba.config.NUMBA_NUM_THREADS]
     for name in cases:
         for n in sizes:
             model = Model(CASES[name](n))
             _time_steps(model, warmup)  # compile and let the flow start moving
+            blocks = {th: [] for th in threads}
+            for _ in range(repeats):
+                for th in threads:
+                    numba.set_num_threads(th)
+                    _time_steps(model, 2)
+                    dt_step = _time_steps(model, steps) / steps
+                    dt_ref = _time_reference(model, max(3, steps // 4))
+                    blocks[th].append((dt_step, dt_step / dt_ref, dt_ref))
+            nl = model.nlist
             for th in threads:
-                if th > numba.config.NUMBA_NUM_THREADS:
-                    continue
-                numba.set_num_threads(th)
-                _time_steps(model, 3)
-                dt_step = _time_steps(model, steps) / steps
-                dt_ref = _time_reference(model, max(5, steps // 2))
-                nl = model.nlist
+                dt_step = float(np.median([b[0] for b in blocks[th]]))
                 results["cases"].append({
                     "case": name, "particles": model.particles.n, "threads": th,
                     "particle_steps_per_s": model.particles.n / dt_step,
-                    "step_time_s": dt_step, "reference_pass_s": dt_ref,
-                    "step_cost_in_reference_passes": dt_step / dt_ref,
+                    "step_time_s": dt_step,
+                    "reference_pass_s": float(np.median([b[2] for b in blocks[th]])),
+                    "step_cost_in_reference_passes": float(np.median([b[1] for b in blocks[th]])),
+                    "block_particle_steps_per_s": [model.particles.n / b[0] for b in blocks[th]],
                     "listed_neighbours_per_particle": float(nl.start[-1] / model.particles.n),
                     "bytes_per_particle": model.bytes_per_particle(),
                 })

@@ -203,8 +203,8 @@ def cmd_bench(a) -> int:
     from .bench import run_bench
 
     _threads(None)
-    print(json.dumps(run_bench(sizes=a.sizes, steps=a.steps, threads=a.threads, cases=a.cases),
-                     indent=2))
+    print(json.dumps(run_bench(sizes=a.sizes, steps=a.steps, threads=a.threads, cases=a.cases,
+                               repeats=a.repeats), indent=2))
     return 0
 
 
@@ -262,7 +262,9 @@ def build_parser() -> argparse.ArgumentParser:
     cp.set_defaults(func=cmd_compare)
     b = sub.add_parser("bench", help="throughput benchmark (JSON)")
     b.add_argument("--sizes", type=int, nargs="+", default=[25_000, 100_000])
-    b.add_argument("--steps", type=int, default=50)
+    b.add_argument("--steps", type=int, default=50, help="timed steps per block")
+    b.add_argument("--repeats", type=int, default=3,
+                   help="blocks per thread count, alternating; figures are their medians")
     b.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     b.add_argument("--cases", nargs="+", choices=list(BENCH_CASES), default=list(BENCH_CASES),
                    help="water-only dam break and/or the two-phase erodible dam break")

@@ -193,6 +193,11 @@ def _compact(nbr, cap, counts, offsets):
                 nbr[dst + k] = nbr[src + k]
 
 
+def _slots(most: int) -> int:
+    """Slots per particle for a largest count ``most``, with a margin for the next builds."""
+    return most + most // 8 + 4
+
+
 class NeighborList:
     """CSR neighbour list: the neighbours of i are ``nbr[start[i]:start[i+1]]`` (uint32)."""
 
@@ -239,10 +244,14 @@ class NeighborList:
             most = int(counts.max()) if n else 0
             if most <= self.cap:
                 break
-            self.cap = most + most // 8 + 4
+            self.cap = _slots(most)
         offsets = np.zeros(n + 1, dtype=np.int64)
         np.cumsum(counts, out=offsets[1:])
         _compact(self.nbr, self.cap, counts, offsets)
+        if self.cap > 2 * _slots(most):
+            # A passing cluster raised cap; give the memory back.
+            self.cap = _slots(most)
+            self.nbr = self.nbr[: offsets[-1]].copy()
         self.start = offsets
         self.x_built = x.copy()
 
