@@ -5,7 +5,7 @@ to the discrete steady state has to decay (relaxation time about 0.09), not the 
 start-up. Checkpoints every 0.05 show the approach; the plug speed and plug edge at the end
 are printed.
 
-    python scripts/bingham_warm.py ACROSS END      # e.g. 60 0.15: about 30 min on 1 core
+    python scripts/bingham_warm.py ACROSS END      # e.g. 60 0.2: 37 min on 1 core
 """
 
 import json
