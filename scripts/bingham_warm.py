@@ -12,24 +12,16 @@ import json
 import sys
 from pathlib import Path
 
-from wcmps.validation.registry import _poiseuille_bingham, cases_dir, simulate
+from wcmps.validation.registry import _poiseuille_bingham, bingham_velocity, cases_dir, simulate
 
 across, end = int(sys.argv[1]), float(sys.argv[2])
-l0, G, h, tau, mu = 1.0 / across, 1.0, 0.5, 0.2, 1.0
+l0, h = 1.0 / across, 0.5
 L = 16 * l0
-edge = h - tau / G
-
-
-def u_exact(d: float) -> float:
-    d = min(d, edge)
-    return (G * (h * d - d * d / 2) - tau * d) / mu
-
-
 rows = []
 for k in range(across):
     y0 = -h + k * l0
-    rows.append(f"{{min=[0.0,{y0:.9f}],max=[{L:.9f},{y0 + l0:.9f}],"
-                f"velocity=[{u_exact(h - abs(y0 + 0.5 * l0)):.9f},0.0]}}")
+    u = bingham_velocity(h - abs(y0 + 0.5 * l0), G=1.0, h=h, tau=0.2, mu=1.0)
+    rows.append(f"{{min=[0.0,{y0:.9f}],max=[{L:.9f},{y0 + l0:.9f}],velocity=[{u:.9f},0.0]}}")
 walls = (f"walls=[{{type='box',min=[0.0,-0.75],max=[{L:.9f},-0.5]}},"
          f"{{type='box',min=[0.0,0.5],max=[{L:.9f},0.75]}}]")
 out = Path(f"runs/bingham_{across}_warm")

@@ -104,12 +104,17 @@ def _hydrostatic(sim, out: Path, quick: bool) -> dict:
 
 
 # -- V2 Poiseuille ----------------------------------------------------------------------
+def channel_half_width(case) -> float:
+    """Half the height spanned by all fluid fills (one fill, or one per row)."""
+    return 0.5 * (max(f.max[1] for f in case.fluid) - min(f.min[1] for f in case.fluid))
+
+
 def poiseuille_profile(sim) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
     m = sim.model
     f = m.particles.kind == FLUID
     y, u = m.particles.x[f, 1], m.particles.u[f, 0]
     G, mu = m.case.physics.gravity[0] * m.water.density, m.water.viscosity
-    h = 0.5 * (max(f.max[1] for f in m.case.fluid) - min(f.min[1] for f in m.case.fluid))
+    h = channel_half_width(m.case)
     exact = G * (h * h - y * y) / (2 * mu)
     umax = G * h * h / (2 * mu)
     err = math.sqrt(np.mean((u - exact) ** 2)) / umax
@@ -142,6 +147,12 @@ def _poiseuille(sim, out: Path, quick: bool) -> dict:
     return metrics
 
 
+def bingham_velocity(d, G: float, h: float, tau: float, mu: float):
+    """Analytic Bingham Poiseuille speed at distance d from a wall (cases.md V2)."""
+    d = np.minimum(d, h - tau / G)
+    return (G * (h * d - d * d / 2) - tau * d) / mu
+
+
 def plug_edge(d: np.ndarray, u: np.ndarray) -> float:
     """Plug edge of a Bingham profile u(d), d the distance from the wall: the vertex x_e of
     the least-squares fit u = u_p − A (x_e − d)² for d < x_e, u = u_p beyond (the analytic
@@ -165,13 +176,13 @@ def _poiseuille_bingham(sim, out: Path, quick: bool) -> dict:
     f = m.particles.kind == FLUID
     y, u = m.particles.x[f, 1], m.particles.u[f, 0]
     G, mu, tau = m.case.physics.gravity[0] * mat.density, mat.viscosity, mat.yield_stress
-    h = 0.5 * (max(f.max[1] for f in m.case.fluid) - min(f.min[1] for f in m.case.fluid))
+    h = channel_half_width(m.case)
     plug_speed = (h * G - tau) ** 2 / (2 * mu * G)
     edge_exact = h - tau / G  # distance of the plug edge from the wall
     d = h - np.abs(y)
     edge = plug_edge(d, u)
     xw = np.linspace(0, h, 200)
-    exact = np.where(xw < edge_exact, (G * (h * xw - xw**2 / 2) - tau * xw) / mu, plug_speed)
+    exact = bingham_velocity(xw, G, h, tau, mu)
     overlay(out / "profile.png", "Bingham Poiseuille flow", "distance from the wall", "u",
             [{"x": xw, "y": exact, "label": "analytic"},
              {"x": d, "y": u, "label": f"wcmps, l0 = {m.l0:g}", "style": "."}])
@@ -477,7 +488,8 @@ def run(name: str, out: Path, quick: bool = False, overrides: tuple[str, ...] = 
     lines = [f"# Validation: {name}", "", v.summary, ""]
     if overrides:
         lines += ["Case changed with: " + ", ".join(f"`{o}`" for o in overrides), ""]
-    lines += [f"Result: {'PASS' if passed else 'FAIL'}", "", "| metric | value | tolerance | pass |", "|---|---|---|---|"]
+    lines += [f"Result: {'PASS' if passed else 'FAIL'}", "",
+              "| metric | value | tolerance | pass |", "|---|---|---|---|"]
     for k, mv in metrics.items():
         if isinstance(mv, dict) and "value" in mv:
             lines.append(f"| {k} | {mv['value']:.4g} | {mv.get('tolerance', '—')} | "
