@@ -5,7 +5,8 @@ to the discrete steady state has to decay (relaxation time about 0.09), not the 
 start-up. Checkpoints every 0.05 show the approach; the plug speed and plug edge at the end
 are printed.
 
-    python scripts/bingham_warm.py ACROSS END      # e.g. 60 0.2: 37 min on 1 core
+    python scripts/bingham_warm.py ACROSS END [OUT [SECTION.KEY=VALUE ...]]
+    python scripts/bingham_warm.py 60 0.2        # 37 min on 1 core
 """
 
 import json
@@ -24,11 +25,11 @@ for k in range(across):
     rows.append(f"{{min=[0.0,{y0:.9f}],max=[{L:.9f},{y0 + l0:.9f}],velocity=[{u:.9f},0.0]}}")
 walls = (f"walls=[{{type='box',min=[0.0,-0.75],max=[{L:.9f},-0.5]}},"
          f"{{type='box',min=[0.0,0.5],max=[{L:.9f},0.75]}}]")
-out = Path(f"runs/bingham_{across}_warm")
+out = Path(sys.argv[3] if len(sys.argv) > 3 else f"runs/bingham_{across}_warm")
 sim = simulate(cases_dir() / "poiseuille_bingham.toml", out,
                [f"particles.l0={l0:.12g}", f"time.end={end}", f"domain.max=[{L:.9f}, 0.75]",
                 "fluid=[" + ",".join(rows) + "]", walls,
-                "output.checkpoint_interval=0.05", "output.keep_checkpoints=100"])
+                "output.checkpoint_interval=0.05", "output.keep_checkpoints=100", *sys.argv[4:]])
 m = _poiseuille_bingham(sim, out, True)
 print(json.dumps({k: {kk: v[kk] for kk in ("value", "simulated", "exact")} for k, v in m.items()}
                  | {"steps": sim.model.steps, "wall_time_s": sim.stats["wall_time_s"]}))

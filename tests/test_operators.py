@@ -77,23 +77,28 @@ def test_strain_rate_of_simple_shear_is_half_the_shear_rate():
     np.testing.assert_allclose(out[centre], gd / 2, rtol=1e-12)
 
 
-def test_collision_conserves_momentum_and_applies_restitution():
+@pytest.mark.parametrize("rho_b", [1000.0, 1990.0])  # one phase, and water hitting sediment
+def test_collision_conserves_momentum_and_applies_restitution(rho_b):
     from wcmps.stepping import collisions
 
     x = np.array([[0.0, 0.0], [0.05, 0.0], [0.5, 0.5]])
     u = np.array([[1.0, 0.3], [-1.0, 0.0], [0.0, 0.0]])
+    rho = np.array([1000.0, rho_b, 1000.0])
     kind = np.zeros(3, np.uint8)
     grid = make_grid([-0.5, -0.5], [1.0, 1.0], [False, False], 0.2)
     nl = NeighborList(grid, 0.2, 0.0)
     nl.build(x, kind)
     du = np.zeros_like(x)
-    collisions(x, u, kind, nl.start, nl.nbr, 2, grid.box, grid.periodic, 0.08, 0.2, du)
+    collisions(x, u, rho, kind, nl.start, nl.nbr, 2, grid.box, grid.periodic, 0.08, 0.2, du)
     v = u + du
-    np.testing.assert_allclose(v.sum(0), u.sum(0), atol=1e-15)  # momentum kept
+    # momentum kept (masses ∝ ρ)
+    np.testing.assert_allclose((rho[:, None] * v).sum(0), (rho[:, None] * u).sum(0), atol=1e-9)
     # normal relative velocity -2 becomes +0.4 (restitution 0.2); tangential part untouched
     assert (v[1, 0] - v[0, 0]) == pytest.approx(0.4)
     assert v[0, 1] == pytest.approx(0.3) and np.all(du[2] == 0)
+    # the heavier particle's velocity changes less, in the ratio of the masses
+    assert du[0, 0] / du[1, 0] == pytest.approx(-rho_b / 1000.0)
     # receding pairs are left alone
     du[:] = 0
-    collisions(x, -u, kind, nl.start, nl.nbr, 2, grid.box, grid.periodic, 0.08, 0.2, du)
+    collisions(x, -u, rho, kind, nl.start, nl.nbr, 2, grid.box, grid.periodic, 0.08, 0.2, du)
     assert np.all(du == 0)

@@ -80,6 +80,31 @@ def test_effective_pressure_of_a_hydrostatic_bed(mode):
     assert abs(offset.mean()) < 0.25 * (RHO_SAT - RHO_W) * G * m.l0
 
 
+def test_column_bed_pressure_does_not_jump_when_top_particles_swap_rank():
+    """Two top particles of a column at nearly the same height with different p̃: which
+    one is a hair higher must not shift p_s of the whole column (§8.2)."""
+    m = Model(bed_case())
+    hydrostatic_state(m)
+    P = m.particles
+    z = P.x[:, 1]
+    col = m.effective_pressure.columns(P.x)
+    sed = (P.kind == FLUID) & (P.phase == SEDIMENT)
+    c = col[np.argmin(np.abs(P.x[:, 0] - 0.15) + 10 * ~sed)]
+    top = np.nonzero(sed & (col == c) & np.isclose(z, 0.1 - m.l0 / 2))[0]
+    assert len(top) == 2
+    below = sed & (col == c) & (z < 0.1 - 2 * m.l0)
+    p_tilde = P.p_s.copy()
+    results = []
+    for k in (0, 1):
+        P.x[top, 1] = 0.1 - m.l0 / 2
+        P.x[top[k], 1] += 1e-9  # particle k is the highest
+        P.p_s[:] = p_tilde
+        P.p_s[top] += [40.0, -40.0]  # different p̃ (as at a side wall)
+        m.effective_pressure.compute(P)
+        results.append(P.p_s[below].copy())
+    np.testing.assert_allclose(results[0], results[1], atol=1e-4)
+
+
 def test_dry_bed_uses_total_pressure_and_grain_density():
     case = bed_case(fluid="[{min=[0.0,0.0],max=[0.3,0.1],phase='sediment'}]")
     m = Model(case)

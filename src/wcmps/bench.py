@@ -6,7 +6,10 @@ W(r_ij)); the step's cost in reference passes does not drift with the machine's 
 
 The machine's load changes within seconds, so each figure is the median over ``repeats``
 blocks of ``steps`` steps, and the thread counts alternate block by block: a burst of load
-then hits one block of each count rather than all the blocks of one.
+then hits one block of each count rather than all the blocks of one. Each timed block
+starts with a neighbour-list build and sort, so that the blocks of both thread counts carry
+the same build work (one per ``steps`` steps; S1 rebuilds about every 12) instead of
+whichever builds fall due.
 """
 
 from __future__ import annotations
@@ -95,6 +98,7 @@ def run_bench(sizes=(100_000,), steps: int = 50, threads=(1, 2), warmup: int = 1
                 for th in threads:
                     numba.set_num_threads(th)
                     _time_steps(model, 2)
+                    model.force_rebuild = True  # every block carries exactly one build
                     dt_step = _time_steps(model, steps) / steps
                     dt_ref = _time_reference(model, max(3, steps // 4))
                     blocks[th].append((dt_step, dt_step / dt_ref, dt_ref))

@@ -18,6 +18,16 @@ def weight(r: float, re: float) -> float:
     return q * q * q
 
 
+@njit(inline="always", cache=True)
+def weight_slope_over_r(r: float, re: float) -> float:
+    """−W'(r)/r = 3 (1 − r/r_e)² / (r_e r): the pair factor of the conservative pressure
+    force, the gradient of the same W that the number density sums."""
+    if r >= re:
+        return 0.0
+    q = 1.0 - r / re
+    return 3.0 * q * q / (re * r)
+
+
 def weight_np(r: np.ndarray, re: float) -> np.ndarray:
     """Vectorised weight for reference code and geometry set-up."""
     q = np.clip(1.0 - np.asarray(r) / re, 0.0, None)
@@ -26,10 +36,11 @@ def weight_np(r: np.ndarray, re: float) -> np.ndarray:
 
 @dataclass(frozen=True)
 class LatticeConstants:
-    """n0 and λ of a particle with full support in the initial lattice."""
+    """n0, λ and m1 = Σ −W'(r) r of a particle with full support in the initial lattice."""
 
     n0: float
     lam: float
+    m1: float
     re: float
     dim: int
 
@@ -38,7 +49,8 @@ def lattice_constants(l0: float, re: float, dim: int) -> LatticeConstants:
     """n0 = Σ W and λ = Σ r² W / Σ W over a full square (2D) or cubic (3D) lattice.
 
     The discrete λ (not the continuous r_e²/7) keeps ⟨∇²|x|²⟩ = 2D exact on the lattice
-    (method.md §2, §4).
+    (method.md §2, §4); m1 = Σ −W'(r) r normalises the conservative pressure force so that
+    it is exact for a linear pressure on the lattice.
     """
     k = int(math.ceil(re / l0)) + 1
     ax = np.arange(-k, k + 1, dtype=float) * l0
@@ -48,4 +60,6 @@ def lattice_constants(l0: float, re: float, dim: int) -> LatticeConstants:
     w = weight_np(r, re)
     n0 = float(w.sum())
     lam = float((r**2 * w).sum() / n0)
-    return LatticeConstants(n0=n0, lam=lam, re=re, dim=dim)
+    q = np.clip(1.0 - r / re, 0.0, None)
+    m1 = float((3.0 * q * q * r / re).sum())
+    return LatticeConstants(n0=n0, lam=lam, m1=m1, re=re, dim=dim)

@@ -117,6 +117,9 @@ class Model:
         n = self.particles.n
         self.xs = np.zeros((n, self.dim))
         self.us = np.zeros((n, self.dim))
+        self.conservative = self.case.physics.pressure_gradient == "conservative"
+        # P = p (n0/n)² of the conservative force; the minimum-pressure form reads p itself.
+        self.pf = np.zeros(n) if self.conservative else np.zeros(0)
 
     def _boundary_setup(self) -> None:
         """Constant boundary–boundary share of the boundary number density, and dummy→wall map."""
@@ -256,9 +259,13 @@ class Model:
         clock("neighbour search and sort")
         start, nbr = self.nlist.start, self.nlist.nbr
         x, u, p = P.x, P.u, P.p
+        cons, m1 = self.conservative, self.lattice.m1
+        if cons:
+            stepping.force_pressure(p, P.nd, self.n0, self.pf)
         stepping.predictor(x, u, p, P.rho, P.eta, P.kind, start, nbr, self.re, self.n0,
                            self.lattice.lam, self.dim, g.box, g.periodic, self.g, dt,
-                           ph.alpha, self.wall_visc, self.nu_art, self.xs, self.us)
+                           ph.alpha, self.wall_visc, self.nu_art, self.xs, self.us, self.pf,
+                           cons, m1)
         clock("predictor")
         eos_copy = ph.wall_pressure == "eos_copy"
         stepping.density_and_pressure(self.xs, P.rho0, P.kind, start, nbr, self.re, self.n0,
@@ -269,12 +276,14 @@ class Model:
         elif len(self.boundary_rows):
             wall_pressure_extrapolate(self.xs, p, P.rho, P.kind, start, nbr, self.re, self.g,
                                       self.dim, g.box, g.periodic, self.boundary_rows)
+        if cons:
+            stepping.force_pressure(p, P.nd, self.n0, self.pf)
         clock("number density and pressure")
         stepping.corrector(x, self.xs, self.us, u, p, P.rho, P.kind, start, nbr, self.re,
-                           self.n0, self.dim, g.box, g.periodic, dt, ph.alpha)
+                           self.n0, self.dim, g.box, g.periodic, dt, ph.alpha, self.pf, cons, m1)
         cd = self.case.numerics.collision_distance
         if cd > 0.0:
-            stepping.collisions(x, u, P.kind, start, nbr, self.dim, g.box, g.periodic,
+            stepping.collisions(x, u, P.rho, P.kind, start, nbr, self.dim, g.box, g.periodic,
                                 cd * self.l0, self.case.numerics.collision_restitution, self.us)
             u += self.us
             x += dt * self.us

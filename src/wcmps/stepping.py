@@ -6,6 +6,15 @@ Each step makes three gathers over the neighbour list, each writing only to part
 3. corrector at x*: α∇p^{k+1}, u^{k+1}, and x^{k+1} = x^k + Δt u^{k+1}.
 The minimum-pressure gradient needs no extra sweep: Σ p_j r W/r², Σ r W/r² and min p_j are
 accumulated together and combined as Σ (p_j − p̂_i) r W/r² (method.md §5).
+
+The option ``physics.pressure_gradient = "conservative"`` [C] replaces it by the force that
+is the exact gradient of an energy of the number densities (a Hamiltonian MPS form):
+
+    (1/ρ_i) ∇p_i ≈ (D/(ρ_i m1)) Σ (P_i + P_j) (−W'(r)/r) r_ij,   P = p (n0/n)²,
+
+pairwise antisymmetric (momentum is conserved) and, without viscosity, energy conserving;
+m1 = Σ −W'(r) r on the lattice makes it exact for a linear p there. It is accumulated in the
+same tuple, with P_j for p_j, −W'/r for W/r² and −P_i for p̂_i.
 """
 
 from __future__ import annotations
@@ -15,7 +24,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .kernel import weight
+from .kernel import weight, weight_slope_over_r
 from .neighbors import pair_vector
 from .operators import harmonic_mean
 from .particles import FLUID, WALL
@@ -40,19 +49,34 @@ def _min_pressure_gradient(acc, scale):
     return scale * (ax - pmin * bx), scale * (ay - pmin * by), scale * (az - pmin * bz)
 
 
+@njit(inline="always", cache=True)
+def _conservative_closing(acc, pf_i):
+    """Put −P_i in the p̂ slot: Σ P_j f r + P_i Σ f r is then Σ (P_i + P_j) f r."""
+    ax, ay, az, bx, by, bz, _ = acc
+    return (ax, ay, az, bx, by, bz, -pf_i)
+
+
+@njit(parallel=True, cache=True)
+def force_pressure(p, n, n0, out):
+    """P_i = p_i (n0/n_i)² of the conservative pressure force (0 where n_i = 0)."""
+    for i in prange(p.shape[0]):
+        out[i] = p[i] * (n0 / n[i]) ** 2 if n[i] > 0.0 else 0.0
+
+
 @njit(**FAST)
 def predictor(x, u, p, rho, eta, kind, start, nbr, re, n0, lam, dim, box, periodic, g, dt,
-              alpha, wall_visc, nu_art, xs, us):
+              alpha, wall_visc, nu_art, xs, us, pf, conservative, m1):
     """u* = u + Δt [g + viscous − (1−α)∇p/ρ],  x* = x + Δt u*  (§6 step 3, §4.3).
 
     Wall and dummy neighbours add η_ij = wall_visc · η_i (2 for no slip, 0 for free slip).
     The artificial viscosity ρ_i ν_art acts between fluid particles only, so that it damps
-    particle noise without adding wall friction.
+    particle noise without adding wall friction. ``conservative`` selects the conservative
+    pressure force with ``pf`` = P (module docstring); otherwise ``pf`` is unused.
     """
     n = x.shape[0]
     re2 = re * re
     cv = 2.0 * dim / (lam * n0)
-    cg = dim / n0
+    cg = dim / (m1 if conservative else n0)
     for i in prange(n):
         if kind[i] != FLUID:
             for d in range(dim):
@@ -67,7 +91,8 @@ def predictor(x, u, p, rho, eta, kind, start, nbr, re, n0, lam, dim, box, period
             r2 = rx * rx + ry * ry + rz * rz
             if r2 >= re2 or r2 <= 0.0:
                 continue
-            w = weight(math.sqrt(r2), re)
+            r = math.sqrt(r2)
+            w = weight(r, re)
             if kind[j] == FLUID:
                 eij = harmonic_mean(eta[i], eta[j]) + rho[i] * nu_art
             else:
@@ -77,7 +102,12 @@ def predictor(x, u, p, rho, eta, kind, start, nbr, re, n0, lam, dim, box, period
             vy += c * (u[j, 1] - u[i, 1])
             if dim == 3:
                 vz += c * (u[j, 2] - u[i, 2])
-            acc = _min_pressure_add(acc, p[j], w / r2, rx, ry, rz)
+            if conservative:
+                acc = _min_pressure_add(acc, pf[j], weight_slope_over_r(r, re), rx, ry, rz)
+            else:
+                acc = _min_pressure_add(acc, p[j], w / r2, rx, ry, rz)
+        if conservative:
+            acc = _conservative_closing(acc, pf[i])
         inv = 1.0 / rho[i]
         gpx, gpy, gpz = _min_pressure_gradient(acc, (1.0 - alpha) * cg * inv)
         ax = g[0] + cv * vx * inv - gpx
@@ -116,11 +146,12 @@ def density_and_pressure(xs, rho0, kind, start, nbr, re, n0, n0_eos, beta, c0, p
 
 
 @njit(**FAST)
-def corrector(x, xs, us, u, p, rho, kind, start, nbr, re, n0, dim, box, periodic, dt, alpha):
+def corrector(x, xs, us, u, p, rho, kind, start, nbr, re, n0, dim, box, periodic, dt, alpha,
+              pf, conservative, m1):
     """u^{k+1} = u* − αΔt ∇p^{k+1}(x*)/ρ;  x^{k+1} = x^k + Δt u^{k+1}  (§6 steps 5–6)."""
     m = x.shape[0]
     re2 = re * re
-    cg = dim / n0
+    cg = dim / (m1 if conservative else n0)
     for i in prange(m):
         if kind[i] != FLUID:
             continue
@@ -131,7 +162,13 @@ def corrector(x, xs, us, u, p, rho, kind, start, nbr, re, n0, dim, box, periodic
             r2 = rx * rx + ry * ry + rz * rz
             if r2 >= re2 or r2 <= 0.0:
                 continue
-            acc = _min_pressure_add(acc, p[j], weight(math.sqrt(r2), re) / r2, rx, ry, rz)
+            if conservative:
+                acc = _min_pressure_add(acc, pf[j], weight_slope_over_r(math.sqrt(r2), re),
+                                        rx, ry, rz)
+            else:
+                acc = _min_pressure_add(acc, p[j], weight(math.sqrt(r2), re) / r2, rx, ry, rz)
+        if conservative:
+            acc = _conservative_closing(acc, pf[i])
         gpx, gpy, gpz = _min_pressure_gradient(acc, alpha * dt * cg / rho[i])
         u[i, 0] = us[i, 0] - gpx
         u[i, 1] = us[i, 1] - gpy
@@ -174,13 +211,15 @@ def time_step(l0, c0, u_max, rho_min, eta_max, dim, cfl, visc_number, dt_max=Non
 
 
 @njit(**FAST)
-def collisions(x, u, kind, start, nbr, dim, box, periodic, dist, restitution, du):
+def collisions(x, u, rho, kind, start, nbr, dim, box, periodic, dist, restitution, du):
     """Collision model: fluid pairs closer than ``dist`` that approach exchange normal
-    momentum with restitution e; each particle gathers its own share, so the exchange is
-    symmetric and momentum is conserved (equal masses)."""
+    momentum with restitution e; each particle gathers its own share,
+    Δu_i = (1 + e) m_j/(m_i + m_j) (u_n), with masses ρ V0, so the exchange is symmetric and
+    momentum is conserved between phases of different density too."""
     m = x.shape[0]
     d2c = dist * dist
-    f = 0.5 * (1.0 + restitution)
+    e1 = 1.0 + restitution
+    f = 0.5 * e1  # equal masses: the same rounding as the one-phase model always had
     for i in prange(m):
         for d in range(dim):
             du[i, d] = 0.0
@@ -199,7 +238,10 @@ def collisions(x, u, kind, start, nbr, dim, box, periodic, dist, restitution, du
                 vn += (u[j, 2] - u[i, 2]) * rz
             if vn >= 0.0:
                 continue
-            c = f * vn / r2
+            if rho[i] == rho[j]:
+                c = f * vn / r2
+            else:
+                c = e1 * (rho[j] / (rho[i] + rho[j])) * vn / r2
             du[i, 0] += c * rx
             du[i, 1] += c * ry
             if dim == 3:

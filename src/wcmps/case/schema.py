@@ -171,6 +171,15 @@ class Physics(Model):
         "particles (not at walls) in the viscous term; damps the particle-arrangement instability "
         "of the method (docs/validation.md). Not part of method.md: 0 gives the method as written.",
     )
+    pressure_gradient: Literal["minimum_pressure", "conservative"] = Field(
+        "minimum_pressure",
+        description="Pressure force: the minimum-pressure gradient of §5, or [C] the "
+        "conservative (Hamiltonian) form (D/m1) Σ (P_i + P_j)(−W'/r) r_ij with P = p (n0/n)², "
+        "the gradient of an energy of the number densities: pairwise antisymmetric and free of "
+        "the slow energy gain of the minimum-pressure form in still water "
+        "(docs/validation.md). It carries a background pressure of about 0.4 l0 ρ g below a "
+        "free surface."
+    )
     wall_pressure: Literal["extrapolate", "eos_copy"] = Field(
         "extrapolate",
         description="Boundary pressure: extrapolated from fluid with hydrostatic correction, or "

@@ -8,8 +8,9 @@ effective-stress field, say) replaces it by registering another class under its 
 
 Bed surface [C]: the top of the highest sediment particle with C > 0.5 of a column lies half
 a spacing above its centre (a particle stands for a cell l0 wide, as in the geometry fills);
-p_bed is its p̃ extrapolated hydrostatically to there with ρ_sat, so that p_s at depth d below
-the surface is (ρ_sat − ρ_w) g d rather than that of d − l0/2. The water surface is likewise
+p_bed is the p̃ of the column's top layer (``column_surfaces``) extrapolated hydrostatically
+to there with ρ_sat, so that p_s at depth d below the surface is (ρ_sat − ρ_w) g d rather
+than that of d − l0/2. The water surface is likewise
 half a spacing above the highest water particle.
 
 ``column_overburden`` [C] does without pressures: p_s = (ρ_sat − ρ_w) g d in a column with
@@ -32,13 +33,21 @@ MODES = {"column_buoyant": 0, "total_minus_hydrostatic": 1, "total": 2, "column_
 
 
 @njit(cache=True)
-def column_surfaces(x, kind, phase, conc, p_smooth, col, ncol, vert):
-    """Per column: the highest sediment particle with C > 0.5 (elevation, p̃) and the highest
-    water particle (§8.2). Sequential: O(N), a small share of the step."""
+def column_surfaces(x, kind, phase, conc, p_smooth, col, ncol, vert, l0, rho_sat, g):
+    """Per column: the highest sediment particle with C > 0.5 (elevation z_b), the pressure
+    at that elevation, and the highest water particle (§8.2). Sequential: O(N), a small
+    share of the step.
+
+    The pressure at z_b [C] is a weighted mean of p̃_k + ρ_sat g (z_k − z_b) over the column's
+    sediment with C > 0.5, weights max(0, 1 − (z_b − z_k)/l0): the top layer. Taking the
+    single highest particle's p̃ makes p_bed jump whenever two particles of nearly equal
+    height swap rank, which shifts p_s of the whole column (by ~50 Pa at a side wall, where
+    the p̃ of neighbouring particles differ); the weighted mean is continuous in the
+    positions."""
     bed_z = np.full(ncol, -np.inf)
-    bed_p = np.zeros(ncol)
     water_z = np.full(ncol, -np.inf)
-    for i in range(x.shape[0]):
+    n = x.shape[0]
+    for i in range(n):
         if kind[i] != FLUID:
             continue
         c = col[i]
@@ -46,9 +55,23 @@ def column_surfaces(x, kind, phase, conc, p_smooth, col, ncol, vert):
         if phase[i] == SEDIMENT:
             if conc[i] > 0.5 and z > bed_z[c]:
                 bed_z[c] = z
-                bed_p[c] = p_smooth[i]
         elif z > water_z[c]:
             water_z[c] = z
+    sw = np.zeros(ncol)
+    sp = np.zeros(ncol)
+    for i in range(n):
+        if kind[i] != FLUID or phase[i] != SEDIMENT or conc[i] <= 0.5:
+            continue
+        c = col[i]
+        d = bed_z[c] - x[i, vert]
+        w = 1.0 - d / l0
+        if w > 0.0:
+            sw[c] += w
+            sp[c] += w * (p_smooth[i] - rho_sat * g * d)
+    bed_p = np.zeros(ncol)
+    for c in range(ncol):
+        if sw[c] > 0.0:
+            bed_p[c] = sp[c] / sw[c]
     return bed_z, bed_p, water_z
 
 
@@ -102,7 +125,8 @@ class ColumnEffectivePressure:
         vert = self.dim - 1
         col = self.columns(P.x)
         bed_z, bed_p, water_z = column_surfaces(P.x, P.kind, P.phase, P.conc, P.p_s, col,
-                                                self.ncol, vert)
+                                                self.ncol, vert, 2.0 * self.half, self.rho_sat,
+                                                self.g)
         wet = np.zeros(P.n, np.bool_)
         column_pressure(P.x, P.kind, P.phase, P.conc, col, vert, bed_z, bed_p, water_z,
                         self.mode, self.rho_sat, self.rho_w, self.g, self.half, self.floor,

@@ -51,6 +51,7 @@ def simulate(case_file: Path, out: Path, overrides: list[str]) -> Simulation:
     for f in out.glob("checkpoints/*.h5"):
         f.unlink()
     sim = Simulation(model, out, str(case_file))
+    sim.overrides = list(overrides)  # so that comparison runs of a validation keep them
     sim.prepare()
     sim.run()
     snapshot(model, out / "snapshot_final.png")
@@ -70,7 +71,13 @@ def _hydrostatic(sim, out: Path, quick: bool) -> dict:
     late = t >= 0.5 * t[-1]
     rho, g = m.water.density, abs(m.case.physics.gravity[-1])
     surface = tab["h_surface"][late].mean()
-    errs, depths, means = [], [], []
+    # The weight of the water above a probe, from the fill: the fluid's volume N l0^D spread
+    # over the tank floor (ignores the fluid's 0.1-1 % compression). Reported beside the
+    # depth below the top particle, which a denser top layer shifts (docs/validation.md).
+    tank = m.case.walls[0]
+    floor_area = float(np.prod(np.subtract(tank.max, tank.min)[:-1]))
+    fill_top = tank.min[-1] + int((m.particles.kind == FLUID).sum()) * m.l0**m.dim / floor_area
+    errs, errs_fill, depths, means = [], [], [], []
     for pr in m.case.output.pressure_probes:
         z = surface - pr.position[-1]
         p = tab[f"p_{pr.name}"][late].mean()
@@ -78,6 +85,8 @@ def _hydrostatic(sim, out: Path, quick: bool) -> dict:
         means.append(p)
         if z > 2.0 * m.l0:
             errs.append(abs(p - rho * g * z) / (rho * g * z))
+            zf = fill_top - pr.position[-1]
+            errs_fill.append(abs(p - rho * g * zf) / (rho * g * zf))
     ke = tab["kinetic_energy"]
     early_peak = ke[t <= 0.25 * t[-1]].max()
     mid_ke = ke[(t >= 0.25 * t[-1]) & (t < 0.5 * t[-1])].mean()
@@ -95,6 +104,7 @@ def _hydrostatic(sim, out: Path, quick: bool) -> dict:
     tol = 0.02 if m.dim == 2 else 0.03
     return {
         "pressure_rel_error_max": metric(max(errs), tol),
+        "pressure_rel_error_max_vs_fill_weight": {"value": max(errs_fill)},
         "particles_left_tank": metric(float((~inside).sum()), 0.0),
         # "Decays": the last quarter holds less than a tenth of the start-up peak and less
         # than the second quarter.
@@ -132,7 +142,7 @@ def _poiseuille(sim, out: Path, quick: bool) -> dict:
         l0s, errs = [sim.model.l0], [err]
         for k in (2, 4):
             l0 = sim.model.l0 / k
-            s2 = simulate(Path(sim.file), out / f"l0_{l0:g}", [f"particles.l0={l0}",
+            s2 = simulate(Path(sim.file), out / f"l0_{l0:g}", sim.overrides + [f"particles.l0={l0}",
                           f"domain.max=[{16 * l0}, 0.75]", f"fluid=[{{min=[0.0,-0.5],max=[{16 * l0},0.5]}}]",
                           f"walls=[{{type='box',min=[0.0,-0.75],max=[{16 * l0},-0.5]}},"
                           f"{{type='box',min=[0.0,0.5],max=[{16 * l0},0.75]}}]",
@@ -241,7 +251,8 @@ def _static_bed(sim, out: Path, quick: bool) -> dict:
               {"x": t, "y": tab["u_max_water"], "label": "water"}]
     if not quick:
         # The same bed with the raw (smoothed) total pressure in the rheology (§8).
-        s2 = simulate(Path(sim.file), out / "total_pressure", ["physics.effective_pressure='total'"])
+        s2 = simulate(Path(sim.file), out / "total_pressure",
+                      sim.overrides + ["physics.effective_pressure='total'"])
         tab2 = probes_table(s2)
         d2, p2, err2 = _bed_pressure(out / "total_pressure", s2.model, 0.75 * t[-1])
         metrics["total_pressure_option"] = {
@@ -354,7 +365,8 @@ def _granular_collapse(sim, out: Path, quick: bool) -> dict:
               {"x": t, "y": np.full_like(t, expected), "label": "Lube et al. 2005", "style": "--"}]
     if not quick:
         # §8 as written for dry grains: p_s = the smoothed total pressure.
-        s2 = simulate(Path(sim.file), out / "total_pressure", ["physics.effective_pressure='total'"])
+        s2 = simulate(Path(sim.file), out / "total_pressure",
+                      sim.overrides + ["physics.effective_pressure='total'"])
         tab2 = probes_table(s2)
         r2 = (tab2["front"] - col.min[0] - L0) / L0
         metrics["total_pressure_option"] = {"runout": float(r2[-1]),

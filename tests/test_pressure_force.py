@@ -1,0 +1,99 @@
+"""The pressure force of the predictor (method.md §5, §6): the minimum-pressure gradient and
+the conservative option. Driven through ``stepping.predictor`` with u = 0, η = 0, g = 0 and
+α = 0, so that u* = −Δt ∇p/ρ."""
+
+import numpy as np
+import pytest
+
+from wcmps import stepping
+from wcmps.kernel import lattice_constants, weight_np
+from wcmps.neighbors import NeighborList, make_grid
+
+L0 = 0.1
+
+
+def _cloud(dim, k, jitter, seed=0):
+    ax = (np.arange(k) + 0.5) * L0
+    g = np.meshgrid(*([ax] * dim), indexing="ij")
+    x = np.stack([a.ravel() for a in g], 1)
+    rng = np.random.default_rng(seed)
+    return x + jitter * L0 * rng.uniform(-1, 1, x.shape)
+
+
+def _acceleration(x, p, nd, rho, re, conservative, dt=1e-3):
+    """−∇p/ρ as the predictor applies it (all particles fluid, no walls)."""
+    n, dim = x.shape
+    c = lattice_constants(L0, re, dim)
+    k = x.max() + L0
+    grid = make_grid([-L0] * dim, [k + L0] * dim, [False] * dim, re)
+    nl = NeighborList(grid, re, 0.0)
+    nl.build(x, np.zeros(n, np.uint8))
+    pf = p * (c.n0 / nd) ** 2
+    xs, us = np.zeros_like(x), np.zeros_like(x)
+    stepping.predictor(x, np.zeros_like(x), p, rho, np.zeros(n), np.zeros(n, np.uint8), nl.start,
+                       nl.nbr, re, c.n0, c.lam, dim, grid.box, grid.periodic, np.zeros(3), dt,
+                       0.0, 0.0, 0.0, xs, us, pf, conservative, c.m1)
+    return us / dt, c
+
+
+def _number_density(x, re):
+    d = np.sqrt(((x[None, :, :] - x[:, None, :]) ** 2).sum(-1))
+    np.fill_diagonal(d, np.inf)
+    return weight_np(d, re).sum(1)
+
+
+@pytest.mark.parametrize("dim,re_over", [(2, 4.0), (2, 2.1), (3, 3.2)])
+def test_conservative_force_exact_for_linear_pressure_on_lattice(dim, re_over):
+    k = 14 if dim == 2 else 10
+    x = _cloud(dim, k, 0.0)
+    re = re_over * L0
+    grad = np.array([3.0, -2.0, 1.5])[:dim]
+    p = 50.0 + x @ grad
+    c = lattice_constants(L0, re, dim)
+    a, _ = _acceleration(x, p, np.full(len(x), c.n0), np.full(len(x), 2.0), re, True)
+    centre = np.all(np.abs(x - k * L0 / 2) < k * L0 / 2 - re - L0, axis=1)
+    assert centre.sum() > 4
+    np.testing.assert_allclose(a[centre], np.broadcast_to(-grad / 2.0, a[centre].shape),
+                               rtol=1e-10, atol=1e-10)
+
+
+def test_conservative_force_conserves_momentum_and_minimum_pressure_does_not():
+    x = _cloud(2, 12, 0.3, seed=1)
+    n = len(x)
+    rng = np.random.default_rng(2)
+    re = 4.0 * L0
+    p = rng.uniform(0.0, 100.0, n)
+    nd = _number_density(x, re)
+    rho = np.where(rng.uniform(size=n) < 0.5, 1000.0, 1990.0)  # two phases
+    a, _ = _acceleration(x, p, nd, rho, re, True)
+    force = (rho[:, None] * a).sum(0)
+    scale = np.abs(rho[:, None] * a).sum(0)
+    assert np.all(np.abs(force) < 1e-12 * scale)
+    a_min, _ = _acceleration(x, p, nd, rho, re, False)
+    assert np.abs((rho[:, None] * a_min).sum(0)).max() > 1e-3 * np.abs(rho[:, None] * a_min).sum()
+
+
+def test_conservative_force_is_the_gradient_of_an_energy_of_the_number_densities():
+    """With p(n) = K (n/n0)³, P = p (n0/n)² = K n/n0, and the force on i is −∂E/∂x_i of
+    E = V0 (D/m1) Σ_k K n_k²/(2 n0); checked by central differences on a disordered cloud."""
+    x = _cloud(2, 8, 0.25, seed=3)
+    n, dim = x.shape
+    re = 3.1 * L0
+    c = lattice_constants(L0, re, dim)
+    K = 7.0
+
+    def energy(y):
+        nd = _number_density(y, re)
+        return dim / c.m1 * (K * nd**2 / (2.0 * c.n0)).sum()
+
+    nd = _number_density(x, re)
+    rho = np.full(n, 1.0)  # m_i/V0 = ρ_i: the force per V0 is ρ_i a_i
+    a, _ = _acceleration(x, K * (nd / c.n0) ** 3, nd, rho, re, True)
+    h = 1e-6 * L0
+    for i in (0, n // 2 + 3, n - 5):
+        for d in range(dim):
+            xp, xm = x.copy(), x.copy()
+            xp[i, d] += h
+            xm[i, d] -= h
+            dE = (energy(xp) - energy(xm)) / (2 * h)
+            assert a[i, d] == pytest.approx(-dE, rel=1e-6, abs=1e-9 * np.abs(a).max())
