@@ -100,6 +100,7 @@ class Model:
         self.steps = 0
         self.force_rebuild = True
         self.removed = 0
+        self.conservative = case.physics.pressure_gradient == "conservative"
         self._scratch()
         self.rebuild()
         self._boundary_setup()
@@ -110,6 +111,7 @@ class Model:
                                      g.periodic) + self.n_const
         if self.updates_materials and restored is False:
             self.update_materials(for_output=True)
+        self._update_force_pressure()
         self.dt, self.dt_limit = self.next_dt()
 
     # -- set-up -------------------------------------------------------------------------
@@ -117,9 +119,14 @@ class Model:
         n = self.particles.n
         self.xs = np.zeros((n, self.dim))
         self.us = np.zeros((n, self.dim))
-        self.conservative = self.case.physics.pressure_gradient == "conservative"
         # P = p (n0/n)² of the conservative force; the minimum-pressure form reads p itself.
         self.pf = np.zeros(n) if self.conservative else np.zeros(0)
+
+    def _update_force_pressure(self) -> None:
+        """P from p and n, wherever either changes or the rows move (conservative force only)."""
+        if self.conservative:
+            P = self.particles
+            stepping.force_pressure(P.p, P.nd, self.n0, self.pf)
 
     def _boundary_setup(self) -> None:
         """Constant boundary–boundary share of the boundary number density, and dummy→wall map."""
@@ -199,6 +206,7 @@ class Model:
                          f"{int(P.id[k])} at {P.x[k].round(4).tolist()} with velocity "
                          f"{P.u[k].round(3).tolist()} m/s") from None
         self.force_rebuild = False
+        self._update_force_pressure()  # pf is scratch: it is not permuted with the particles
         self._refresh_fluid_rows()
         if hasattr(self, "_dummy_map"):
             self._refresh_boundary_rows()
@@ -260,8 +268,6 @@ class Model:
         start, nbr = self.nlist.start, self.nlist.nbr
         x, u, p = P.x, P.u, P.p
         cons, m1 = self.conservative, self.lattice.m1
-        if cons:
-            stepping.force_pressure(p, P.nd, self.n0, self.pf)
         stepping.predictor(x, u, p, P.rho, P.eta, P.kind, start, nbr, self.re, self.n0,
                            self.lattice.lam, self.dim, g.box, g.periodic, self.g, dt,
                            ph.alpha, self.wall_visc, self.nu_art, self.xs, self.us, self.pf,
@@ -276,8 +282,7 @@ class Model:
         elif len(self.boundary_rows):
             wall_pressure_extrapolate(self.xs, p, P.rho, P.kind, start, nbr, self.re, self.g,
                                       self.dim, g.box, g.periodic, self.boundary_rows)
-        if cons:
-            stepping.force_pressure(p, P.nd, self.n0, self.pf)
+        self._update_force_pressure()
         clock("number density and pressure")
         stepping.corrector(x, self.xs, self.us, u, p, P.rho, P.kind, start, nbr, self.re,
                            self.n0, self.dim, g.box, g.periodic, dt, ph.alpha, self.pf, cons, m1)
