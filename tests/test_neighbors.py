@@ -26,9 +26,9 @@ def test_neighbor_list_equals_brute_force(n, dim, periodic, seed, cutoff, reach,
     nl = NeighborList(grid, cutoff, 0.0)
     nl.cap = cap
     for _ in range(2):
-        order = nl.sort_order(x)
+        order, cell_start = nl.sort_order(x)
         x = x[order]
-        nl.build(x, np.zeros(n, np.uint8))
+        nl.build(x, np.zeros(n, np.uint8), cell_start)
         got = {(i, int(j)) for i in range(n) for j in nl.pairs_of(i)}
         assert got == brute_force_pairs(x, cutoff, hi - lo, periodic)
         x = np.clip(x + 0.02 * rng.standard_normal(x.shape), lo, hi * 0.999999)
@@ -43,10 +43,28 @@ def test_boundary_particles_list_only_fluid():
     kind = (rng.random(200) < 0.5).astype(np.uint8)
     grid = make_grid([0, 0], [1, 1], [False, False], 0.2)
     nl = NeighborList(grid, 0.2, 0.0)
-    o = nl.sort_order(x)
+    o, _ = nl.sort_order(x)
     x, kind = x[o], kind[o]
     nl.build(x, kind)
     ref = brute_force_pairs(x, 0.2)
     got = {(i, int(j)) for i in range(200) for j in nl.pairs_of(i)}
     assert got == {(i, j) for i, j in ref if kind[i] == 0 or kind[j] == 0}
     assert nl.nbr.dtype == np.uint32
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 6000), st.integers(1, 12), st.floats(0.0, 1.0), st.integers(0, 2**31 - 1))
+def test_compaction_of_padded_rows(n, cap, fill, seed):
+    """The in-place padded → CSR move (blocks of rows in parallel where their destination
+    lies below their sources) equals a plain concatenation, for counts from empty rows to
+    every row full."""
+    from wcmps.neighbors import _compact
+
+    rng = np.random.default_rng(seed)
+    counts = rng.binomial(cap, fill, n).astype(np.int64)
+    nbr = rng.integers(0, 2**32 - 1, n * cap, dtype=np.uint32)
+    want = np.concatenate([nbr[i * cap: i * cap + counts[i]] for i in range(n)] + [nbr[:0]])
+    offsets = np.zeros(n + 1, np.int64)
+    np.cumsum(counts, out=offsets[1:])
+    _compact(nbr, cap, counts, offsets)
+    assert np.array_equal(nbr[: offsets[-1]], want)

@@ -112,9 +112,12 @@ def test_validate_writes_metrics_report_and_plots(tmp_path, capsys):
 def test_bench_harness_reports_both_cases():
     from wcmps.bench import run_bench
 
-    r = run_bench(sizes=(2000,), steps=2, threads=(1,), warmup=1)
+    r = run_bench(sizes=(2000,), steps=2, threads=(1, 2), warmup=1, repeats=1)
     assert {c["case"] for c in r["cases"]} == {"dam_break_2d_water", "erodible_dam_break_2phase"}
+    assert r["thread_speedup"].keys() == r["reference_thread_speedup"].keys()
+    assert all(v > 0 for v in r["reference_thread_speedup"].values())
     for c in r["cases"]:
         assert c["particle_steps_per_s"] > 0 and c["step_cost_in_reference_passes"] > 0
         assert abs(c["particles"] - 2000) < 800
-        assert "strain rate and viscosity" in c["stage_shares"]
+    shares = [c["stage_shares"] for c in r["cases"] if "stage_shares" in c]
+    assert len(shares) == 2 and all("strain rate and viscosity" in s for s in shares)

@@ -2,7 +2,9 @@
 (water only) and on the erodible dam break S1 (two phases, μ(I), effective pressure).
 
 The same process also times a reference pass (one gather over the neighbour list summing
-W(r_ij)); the step's cost in reference passes does not drift with the machine's load.
+W(r_ij)); the step's cost in reference passes does not drift with the machine's load, and
+the reference pass's own 2-thread speed-up (``reference_thread_speedup``) says how much
+the machine let two threads scale while the step's speed-up was measured.
 
 The machine's load changes within seconds, so each figure is the median over ``repeats``
 blocks of ``steps`` steps, and the thread counts alternate block by block: a burst of load
@@ -127,7 +129,10 @@ def run_bench(sizes=(100_000,), steps: int = 50, threads=(1, 2), warmup: int = 1
         if len(pts) > 1:
             n_, t_ = np.log([p[0] for p in pts]), np.log([p[1] for p in pts])
             results["scaling_exponent"][name] = float(np.polyfit(n_, t_, 1)[0])
-    by = {(c["case"], c["particles"], c["threads"]): c["particle_steps_per_s"] for c in results["cases"]}
-    results["thread_speedup"] = {f"{c}/{n}": by[(c, n, 2)] / by[(c, n, 1)]
-                                 for (c, n, t) in by if t == 1 and (c, n, 2) in by}
+    for key, field, invert in (("thread_speedup", "particle_steps_per_s", False),
+                               ("reference_thread_speedup", "reference_pass_s", True)):
+        by = {(c["case"], c["particles"], c["threads"]): c[field] for c in results["cases"]}
+        results[key] = {f"{c}/{n}": (by[(c, n, 1)] / by[(c, n, 2)] if invert
+                                     else by[(c, n, 2)] / by[(c, n, 1)])
+                        for (c, n, t) in by if t == 1 and (c, n, 2) in by}
     return results

@@ -195,9 +195,9 @@ class Model:
         if self.case.numerics.escaped == "remove":
             self._remove_escaped()
         try:
-            order = self.nlist.sort_order(P.x)
+            order, cell_start = self.nlist.sort_order(P.x)
             P.permute(order)
-            self.nlist.build(P.x, P.kind)
+            self.nlist.build(P.x, P.kind, cell_start)
         except ParticlesOutside as e:
             out = np.nonzero(self._outside_domain())[0]
             k = out[0] if len(out) else 0
@@ -346,6 +346,7 @@ class Model:
         """Memory the model's arrays hold (particles, scratch, neighbour list) per particle."""
         arrays = list(self.particles.arrays.values()) + [self.xs, self.us, self.nlist.start,
                                                           self.nlist.nbr, self.n_const]
+        arrays += list(self.particles.spare.values())
         if self.nlist.x_built is not None:
             arrays.append(self.nlist.x_built)
         return sum(a.nbytes for a in arrays) / max(1, self.particles.n)

@@ -147,10 +147,12 @@ def _wrap(c, nc, periodic):
 @njit(parallel=True, cache=True)
 def _pairs(x, kind, coords, order, start, nc, reach, box, periodic, dim, rc2, cap, nbr):
     """Write the neighbours of particle i to ``nbr[i*cap:]`` (at most ``cap`` of them) and
-    return the full counts."""
+    return the full counts. Cell c holds rows ``order[start[c]:start[c+1]]``, or those rows
+    themselves when ``order`` is empty."""
     n = x.shape[0]
     counts = np.zeros(n, dtype=np.int64)
     zr = reach if dim == 3 else 0
+    ordered = order.shape[0] > 0  # empty: the particles are already in cell order
     for i in prange(n):
         cnt = 0
         bnd = kind[i] != FLUID
@@ -170,7 +172,7 @@ def _pairs(x, kind, coords, order, start, nc, reach, box, periodic, dim, rc2, ca
                         continue
                     c = cx + row
                     for jj in range(start[c], start[c + 1]):
-                        j = order[jj]
+                        j = order[jj] if ordered else jj
                         if j == i or (bnd and kind[j] != FLUID):
                             continue
                         rx, ry, rz = pair_vector(x, i, j, dim, box, periodic)
@@ -182,15 +184,34 @@ def _pairs(x, kind, coords, order, start, nc, reach, box, periodic, dim, rc2, ca
     return counts
 
 
-@njit(cache=True)
+@njit(parallel=True, cache=True)
 def _compact(nbr, cap, counts, offsets):
-    """Padded rows → CSR in place. Row i moves from i*cap down to offsets[i] <= i*cap, so a
-    forward copy never overwrites a row not yet moved."""
-    for i in range(counts.shape[0]):
-        src, dst = i * cap, offsets[i]
-        if src != dst:
-            for k in range(counts[i]):
-                nbr[dst + k] = nbr[src + k]
+    """Padded rows → CSR in place. Row i moves from i*cap down to offsets[i] <= i*cap.
+
+    Rows [a, b) can move in parallel once every row below a has moved, if their destination
+    ends below their sources start (offsets[b] <= a*cap): then no row of the block
+    overwrites a source still to be read. Since cap exceeds the mean count, b grows
+    geometrically with a, so a few dozen parallel blocks cover the list; where no block
+    fits (the first rows, or counts all at cap) the rows move in order.
+    """
+    n = counts.shape[0]
+    a = 0
+    while a < n:
+        b = a
+        while b < n and offsets[b + 1] <= a * cap:
+            b += 1
+        if b - a >= 1024:
+            for i in prange(a, b):
+                src, dst = i * cap, offsets[i]
+                for k in range(counts[i]):
+                    nbr[dst + k] = nbr[src + k]
+        else:  # too few rows to share: move them in order (always safe)
+            b = max(b, a + 1)
+            for i in range(a, b):
+                src, dst = i * cap, offsets[i]
+                for k in range(counts[i]):
+                    nbr[dst + k] = nbr[src + k]
+        a = b
 
 
 def _slots(most: int) -> int:
@@ -214,11 +235,10 @@ class NeighborList:
         self.cap = 16  # slots per particle in the padded build; the first build raises it
         self._coords = np.zeros((0, 3), dtype=np.int32)
 
-    def sort_order(self, x: np.ndarray) -> np.ndarray:
-        """Permutation that sorts particles by cell (spatial locality for the gathers)."""
-        coords = self._cell_coords(x)
-        order, _ = _counting_sort(coords, self.grid.nc)
-        return order
+    def sort_order(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Permutation that sorts particles by cell (spatial locality for the gathers), and
+        the cell starts of the sorted particles, which ``build`` can reuse."""
+        return _counting_sort(self._cell_coords(x), self.grid.nc)
 
     def _cell_coords(self, x: np.ndarray) -> np.ndarray:
         g = self.grid
@@ -229,12 +249,16 @@ class NeighborList:
             raise ParticlesOutside(bad)
         return self._coords
 
-    def build(self, x: np.ndarray, kind: np.ndarray) -> None:
-        """Build the list at positions x (any order; cell order gives the best locality)."""
+    def build(self, x: np.ndarray, kind: np.ndarray, cell_start: np.ndarray | None = None) -> None:
+        """Build the list at positions x (any order; cell order gives the best locality).
+        ``cell_start`` from ``sort_order`` says that x is that sort's result: no sort again."""
         g = self.grid
         n = len(x)
         coords = self._cell_coords(x)
-        order, start = _counting_sort(coords, g.nc)
+        if cell_start is None:
+            order, start = _counting_sort(coords, g.nc)
+        else:
+            order, start = np.zeros(0, dtype=np.int64), cell_start
         rc2 = (self.re + self.skin) ** 2
         while True:
             if self.nbr.shape[0] < n * self.cap:

@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit, prange
 
 # Particle kinds (method.md §2). Stored as uint8.
 FLUID = 0
@@ -52,6 +53,8 @@ class Particles:
     n: int = 0
     arrays: dict[str, np.ndarray] = field(default_factory=dict)
     next_id: int = 0
+    # One array per (dtype, row shape) that the next permute gathers into (see permute).
+    spare: dict = field(default_factory=dict, repr=False)
 
     def __post_init__(self) -> None:
         if not self.arrays:
@@ -72,6 +75,8 @@ class Particles:
         if self.n + m > self.capacity:
             self.grow(max(self.n + m, int(self.capacity * 1.5) + 16))
         rows = np.arange(self.n, self.n + m)
+        for a in self.arrays.values():  # rows past n hold stale values (or none: permute)
+            a[rows] = 0
         self.arrays["x"][rows] = x
         self.arrays["kind"][rows] = kind
         self.arrays["phase"][rows] = phase
@@ -87,12 +92,25 @@ class Particles:
             b = np.zeros((capacity,) + a.shape[1:], dtype=a.dtype)
             b[: self.n] = a[: self.n]
             self.arrays[name] = b
+        self.spare.clear()
         self.capacity = capacity
 
     def permute(self, order: np.ndarray) -> None:
-        """Reorder live rows: row k becomes old row order[k] (spatial sort)."""
-        for a in self.arrays.values():
-            a[: self.n] = a[: self.n][order]
+        """Reorder live rows: row k becomes old row order[k] (spatial sort).
+
+        Each array is gathered into a spare one of its dtype and shape, which takes its
+        place; the array it replaces becomes the spare for the next of that kind. One
+        parallel pass per array and no copy back, for a spare per kind (33 B per particle
+        in 2D)."""
+        n = self.n
+        for name, a in self.arrays.items():
+            key = (a.dtype.str, a.shape[1:])
+            b = self.spare.pop(key, None)
+            if b is None or b.shape != a.shape:
+                b = np.empty_like(a)
+            (_take_rows if a.ndim == 2 else _take)(a[:n], order, b[:n])
+            self.arrays[name] = b
+            self.spare[key] = a
 
     def compact(self, keep: np.ndarray) -> None:
         """Drop the live rows where ``keep`` is False, preserving order (ids are kept)."""
@@ -118,3 +136,16 @@ class Particles:
         p.n = n
         p.next_id = next_id
         return p
+
+
+@njit(parallel=True, cache=True)
+def _take(a, order, out):
+    for k in prange(a.shape[0]):
+        out[k] = a[order[k]]
+
+
+@njit(parallel=True, cache=True)
+def _take_rows(a, order, out):
+    for k in prange(a.shape[0]):
+        for c in range(a.shape[1]):
+            out[k, c] = a[order[k], c]
