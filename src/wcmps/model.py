@@ -290,8 +290,7 @@ class Model:
         if cd > 0.0:
             stepping.collisions(x, u, P.rho, P.kind, start, nbr, self.dim, g.box, g.periodic,
                                 cd * self.l0, self.case.numerics.collision_restitution, self.us)
-            u += self.us
-            x += dt * self.us
+            stepping.apply_velocity_change(x, u, self.us, dt)
         clock("corrector")
         guarded = self.guard.apply(x, u, P.kind)
         if g.periodic.any():

@@ -194,6 +194,16 @@ def max_speed(u, kind):
 
 
 @njit(parallel=True, cache=True)
+def apply_velocity_change(x, u, du, dt):
+    """u += du, x += Δt du: the collisions' exchange, once every particle has gathered its
+    own (no fastmath, so the rounding is that of the two array operations it replaces)."""
+    for i in prange(x.shape[0]):
+        for d in range(x.shape[1]):
+            u[i, d] += du[i, d]
+            x[i, d] += dt * du[i, d]
+
+
+@njit(parallel=True, cache=True)
 def copy_from(p, dst, src):
     for k in prange(dst.shape[0]):
         p[dst[k]] = p[src[k]]
