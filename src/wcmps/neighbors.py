@@ -188,8 +188,8 @@ def _pairs(x, kind, coords, order, start, nc, reach, box, periodic, dim, rc2, ca
 def _compact(nbr, cap, counts, offsets):
     """Padded rows → CSR in place. Row i moves from i*cap down to offsets[i] <= i*cap.
 
-    Rows [a, b) can move in parallel once every row below a has moved, if their destination
-    ends below their sources start (offsets[b] <= a*cap): then no row of the block
+    Rows [a, b) can move in parallel once every row below a has moved, if their destinations
+    end below the first of their sources (offsets[b] <= a*cap): then no row of the block
     overwrites a source still to be read. Since cap exceeds the mean count, b grows
     geometrically with a, so a few dozen parallel blocks cover the list; where no block
     fits (the first rows, or counts all at cap) the rows move in order.
