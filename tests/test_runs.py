@@ -114,7 +114,8 @@ def test_bench_harness_reports_both_cases():
 
     r = run_bench(sizes=(2000,), steps=2, threads=(1, 2), warmup=1, repeats=1)
     assert {c["case"] for c in r["cases"]} == {"dam_break_2d_water", "erodible_dam_break_2phase"}
-    assert r["thread_speedup"].keys() == r["reference_thread_speedup"].keys()
+    keys = r["thread_speedup"].keys()
+    assert keys == r["reference_thread_speedup"].keys() == r["thread_speedup_best"].keys()
     assert all(v > 0 for v in r["reference_thread_speedup"].values())
     for c in r["cases"]:
         assert c["particle_steps_per_s"] > 0 and c["step_cost_in_reference_passes"] > 0

@@ -4,7 +4,9 @@
 The same process also times a reference pass (one gather over the neighbour list summing
 W(r_ij)); the step's cost in reference passes does not drift with the machine's load, and
 the reference pass's own 2-thread speed-up (``reference_thread_speedup``) says how much
-the machine let two threads scale while the step's speed-up was measured.
+the machine let two threads scale while the step's speed-up was measured. Load from
+elsewhere only ever slows a block down, so the fastest block of each thread count
+(``best_particle_steps_per_s``, ``thread_speedup_best``) is reported beside the medians.
 
 The machine's load changes within seconds, so each figure is the median over ``repeats``
 blocks of ``steps`` steps, and the thread counts alternate block by block: a burst of load
@@ -114,6 +116,7 @@ def run_bench(sizes=(100_000,), steps: int = 50, threads=(1, 2), warmup: int = 1
                     "reference_pass_s": float(np.median([b[2] for b in blocks[th]])),
                     "step_cost_in_reference_passes": float(np.median([b[1] for b in blocks[th]])),
                     "block_particle_steps_per_s": [model.particles.n / b[0] for b in blocks[th]],
+                    "best_particle_steps_per_s": model.particles.n / min(b[0] for b in blocks[th]),
                     "listed_neighbours_per_particle": float(nl.start[-1] / model.particles.n),
                     "bytes_per_particle": model.bytes_per_particle(),
                 })
@@ -130,6 +133,7 @@ def run_bench(sizes=(100_000,), steps: int = 50, threads=(1, 2), warmup: int = 1
             n_, t_ = np.log([p[0] for p in pts]), np.log([p[1] for p in pts])
             results["scaling_exponent"][name] = float(np.polyfit(n_, t_, 1)[0])
     for key, field, invert in (("thread_speedup", "particle_steps_per_s", False),
+                               ("thread_speedup_best", "best_particle_steps_per_s", False),
                                ("reference_thread_speedup", "reference_pass_s", True)):
         by = {(c["case"], c["particles"], c["threads"]): c[field] for c in results["cases"]}
         results[key] = {f"{c}/{n}": (by[(c, n, 1)] / by[(c, n, 2)] if invert
