@@ -184,6 +184,12 @@ def _pairs(x, kind, coords, order, start, nc, reach, box, periodic, dim, rc2, ca
     return counts
 
 
+@njit(inline="always", cache=True)
+def _move_row(nbr, src, dst, count):
+    for k in range(count):
+        nbr[dst + k] = nbr[src + k]
+
+
 @njit(parallel=True, cache=True)
 def _compact(nbr, cap, counts, offsets):
     """Padded rows → CSR in place. Row i moves from i*cap down to offsets[i] <= i*cap.
@@ -202,15 +208,11 @@ def _compact(nbr, cap, counts, offsets):
             b += 1
         if b - a >= 1024:
             for i in prange(a, b):
-                src, dst = i * cap, offsets[i]
-                for k in range(counts[i]):
-                    nbr[dst + k] = nbr[src + k]
+                _move_row(nbr, i * cap, offsets[i], counts[i])
         else:  # too few rows to share: move them in order (always safe)
             b = max(b, a + 1)
             for i in range(a, b):
-                src, dst = i * cap, offsets[i]
-                for k in range(counts[i]):
-                    nbr[dst + k] = nbr[src + k]
+                _move_row(nbr, i * cap, offsets[i], counts[i])
         a = b
 
 
