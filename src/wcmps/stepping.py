@@ -56,6 +56,23 @@ def _conservative_closing(acc, pf_i):
     return (ax, ay, az, bx, by, bz, -pf_i)
 
 
+@njit(inline="always", cache=True)
+def _pressure_add(acc, conservative, p, pf, j, r, r2, re, rx, ry, rz):
+    """Add neighbour j to the pressure-force tuple: P_j with −W'/r (conservative) or p_j
+    with W/r² (minimum pressure, §5)."""
+    if conservative:
+        return _min_pressure_add(acc, pf[j], weight_slope_over_r(r, re), rx, ry, rz)
+    return _min_pressure_add(acc, p[j], weight(r, re) / r2, rx, ry, rz)
+
+
+@njit(inline="always", cache=True)
+def _pressure_force(acc, scale, conservative, pf, i):
+    """scale · ∇p from the tuple: Σ (P_i + P_j) f r, or Σ (p_j − p̂_i) W r/r² (pf unread)."""
+    if conservative:
+        acc = _conservative_closing(acc, pf[i])
+    return _min_pressure_gradient(acc, scale)
+
+
 @njit(parallel=True, cache=True)
 def force_pressure(p, n, n0, out):
     """P_i = p_i (n0/n_i)² of the conservative pressure force (0 where n_i = 0)."""
@@ -102,14 +119,9 @@ def predictor(x, u, p, rho, eta, kind, start, nbr, re, n0, lam, dim, box, period
             vy += c * (u[j, 1] - u[i, 1])
             if dim == 3:
                 vz += c * (u[j, 2] - u[i, 2])
-            if conservative:
-                acc = _min_pressure_add(acc, pf[j], weight_slope_over_r(r, re), rx, ry, rz)
-            else:
-                acc = _min_pressure_add(acc, p[j], w / r2, rx, ry, rz)
-        if conservative:
-            acc = _conservative_closing(acc, pf[i])
+            acc = _pressure_add(acc, conservative, p, pf, j, r, r2, re, rx, ry, rz)
         inv = 1.0 / rho[i]
-        gpx, gpy, gpz = _min_pressure_gradient(acc, (1.0 - alpha) * cg * inv)
+        gpx, gpy, gpz = _pressure_force(acc, (1.0 - alpha) * cg * inv, conservative, pf, i)
         ax = g[0] + cv * vx * inv - gpx
         ay = g[1] + cv * vy * inv - gpy
         us[i, 0] = u[i, 0] + dt * ax
@@ -162,14 +174,8 @@ def corrector(x, xs, us, u, p, rho, kind, start, nbr, re, n0, dim, box, periodic
             r2 = rx * rx + ry * ry + rz * rz
             if r2 >= re2 or r2 <= 0.0:
                 continue
-            if conservative:
-                acc = _min_pressure_add(acc, pf[j], weight_slope_over_r(math.sqrt(r2), re),
-                                        rx, ry, rz)
-            else:
-                acc = _min_pressure_add(acc, p[j], weight(math.sqrt(r2), re) / r2, rx, ry, rz)
-        if conservative:
-            acc = _conservative_closing(acc, pf[i])
-        gpx, gpy, gpz = _min_pressure_gradient(acc, alpha * dt * cg / rho[i])
+            acc = _pressure_add(acc, conservative, p, pf, j, math.sqrt(r2), r2, re, rx, ry, rz)
+        gpx, gpy, gpz = _pressure_force(acc, alpha * dt * cg / rho[i], conservative, pf, i)
         u[i, 0] = us[i, 0] - gpx
         u[i, 1] = us[i, 1] - gpy
         x[i, 0] += dt * u[i, 0]
