@@ -113,7 +113,7 @@ class ColumnEffectivePressure:
         self.shape = np.maximum(1, np.ceil(span / self.width).astype(np.int64))
         self.ncol = int(np.prod(self.shape))
         self.g, self.rho_w, self.rho_sat, self.floor = g, rho_w, rho_sat, floor
-        self.half = 0.5 * l0
+        self.l0 = l0
 
     def columns(self, x: np.ndarray) -> np.ndarray:
         k = np.floor((x[:, : self.dim - 1] - self.lo) / self.width).astype(np.int64)
@@ -125,11 +125,11 @@ class ColumnEffectivePressure:
         vert = self.dim - 1
         col = self.columns(P.x)
         bed_z, bed_p, water_z = column_surfaces(P.x, P.kind, P.phase, P.conc, P.p_s, col,
-                                                self.ncol, vert, 2.0 * self.half, self.rho_sat,
+                                                self.ncol, vert, self.l0, self.rho_sat,
                                                 self.g)
         wet = np.zeros(P.n, np.bool_)
         column_pressure(P.x, P.kind, P.phase, P.conc, col, vert, bed_z, bed_p, water_z,
-                        self.mode, self.rho_sat, self.rho_w, self.g, self.half, self.floor,
+                        self.mode, self.rho_sat, self.rho_w, self.g, 0.5 * self.l0, self.floor,
                         P.p_s, wet)
         return wet
 
