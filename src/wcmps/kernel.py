@@ -11,10 +11,9 @@ from numba import njit
 
 @njit(inline="always", cache=True)
 def weight(r: float, re: float) -> float:
-    """W(r) = (1 - r/r_e)^3 for r < r_e, else 0 (method.md §2)."""
-    if r >= re:
-        return 0.0
-    q = 1.0 - r / re
+    """W(r) = (1 - r/r_e)^3 for r < r_e, else 0 (method.md §2). Branch-free, so that the
+    neighbour loops that call it can vectorize."""
+    q = max(1.0 - r / re, 0.0)
     return q * q * q
 
 
@@ -22,9 +21,7 @@ def weight(r: float, re: float) -> float:
 def weight_slope_over_r(r: float, re: float) -> float:
     """−W'(r)/r = 3 (1 − r/r_e)² / (r_e r): the pair factor of the conservative pressure
     force, the gradient of the same W that the number density sums."""
-    if r >= re:
-        return 0.0
-    q = 1.0 - r / re
+    q = max(1.0 - r / re, 0.0)
     return 3.0 * q * q / (re * r)
 
 

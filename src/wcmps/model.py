@@ -77,7 +77,8 @@ class Model:
                                   self.re + skin)
         except ValueError as e:
             raise CaseError(file, "domain.periodic", f"expected: {e}") from None
-        self.nlist = NeighborList(self.grid, self.re, skin)
+        self.nlist = NeighborList(self.grid, self.re, skin,
+                                  case.numerics.collision_distance * self.l0)
         restored = particles is not None
         if particles is None:
             built = build_particles(case, file)
@@ -111,7 +112,7 @@ class Model:
                                      g.periodic) + self.n_const
         if self.updates_materials and restored is False:
             self.update_materials(for_output=True)
-        self._update_force_pressure()
+        self._update_pressure_scratch()
         self.dt, self.dt_limit = self.next_dt()
 
     # -- set-up -------------------------------------------------------------------------
@@ -121,12 +122,15 @@ class Model:
         self.us = np.zeros((n, self.dim))
         # P = p (n0/n)² of the conservative force; the minimum-pressure form reads p itself.
         self.pf = np.zeros(n) if self.conservative else np.zeros(0)
+        self.pk = np.zeros(n, dtype=np.int64)  # stepping.pressure_keys of p or P
 
-    def _update_force_pressure(self) -> None:
-        """P from p and n, wherever either changes or the rows move (conservative force only)."""
+    def _update_pressure_scratch(self) -> None:
+        """The keys of the pressure the force reads (p, or P), wherever p or n change or the
+        rows move."""
+        P = self.particles
         if self.conservative:
-            P = self.particles
             stepping.force_pressure(P.p, P.nd, self.n0, self.pf)
+        stepping.pressure_keys(self.pf if self.conservative else P.p, self.pk)
 
     def _boundary_setup(self) -> None:
         """Constant boundary–boundary share of the boundary number density, and dummy→wall map."""
@@ -206,7 +210,7 @@ class Model:
                          f"{int(P.id[k])} at {P.x[k].round(4).tolist()} with velocity "
                          f"{P.u[k].round(3).tolist()} m/s") from None
         self.force_rebuild = False
-        self._update_force_pressure()  # pf is scratch: it is not permuted with the particles
+        self._update_pressure_scratch()  # pf, pk are scratch: not permuted with the particles
         self._refresh_fluid_rows()
         if hasattr(self, "_dummy_map"):
             self._refresh_boundary_rows()
@@ -268,10 +272,9 @@ class Model:
         start, nbr = self.nlist.start, self.nlist.nbr
         x, u, p = P.x, P.u, P.p
         cons, m1 = self.conservative, self.lattice.m1
-        stepping.predictor(x, u, p, P.rho, P.eta, P.kind, start, nbr, self.re, self.n0,
+        stepping.predictor(x, u, self.pk, P.rho, P.eta, P.kind, start, nbr, self.re, self.n0,
                            self.lattice.lam, self.dim, g.box, g.periodic, self.g, dt,
-                           ph.alpha, self.wall_visc, self.nu_art, self.xs, self.us, self.pf,
-                           cons, m1)
+                           ph.alpha, self.wall_visc, self.nu_art, self.xs, self.us, cons, m1)
         clock("predictor")
         eos_copy = ph.wall_pressure == "eos_copy"
         stepping.density_and_pressure(self.xs, P.rho0, P.kind, start, nbr, self.re, self.n0,
@@ -282,14 +285,16 @@ class Model:
         elif len(self.boundary_rows):
             wall_pressure_extrapolate(self.xs, p, P.rho, P.kind, start, nbr, self.re, self.g,
                                       self.dim, g.box, g.periodic, self.boundary_rows)
-        self._update_force_pressure()
+        self._update_pressure_scratch()
         clock("number density and pressure")
-        stepping.corrector(x, self.xs, self.us, u, p, P.rho, P.kind, start, nbr, self.re,
-                           self.n0, self.dim, g.box, g.periodic, dt, ph.alpha, self.pf, cons, m1)
+        stepping.corrector(x, self.xs, self.us, u, self.pk, P.rho, P.kind, start, nbr, self.re,
+                           self.n0, self.dim, g.box, g.periodic, dt, ph.alpha, cons, m1)
         cd = self.case.numerics.collision_distance
         if cd > 0.0:
-            stepping.collisions(x, u, P.rho, P.kind, start, nbr, self.dim, g.box, g.periodic,
-                                cd * self.l0, self.case.numerics.collision_restitution, self.us)
+            nl = self.nlist
+            stepping.collisions(x, u, P.rho, P.kind, nl.close_start, nl.close_nbr, self.dim,
+                                g.box, g.periodic, cd * self.l0,
+                                self.case.numerics.collision_restitution, self.us)
             stepping.apply_velocity_change(x, u, self.us, dt)
         clock("corrector")
         guarded = self.guard.apply(x, u, P.kind)
@@ -343,8 +348,9 @@ class Model:
 
     def bytes_per_particle(self) -> float:
         """Memory the model's arrays hold (particles, scratch, neighbour list) per particle."""
-        arrays = list(self.particles.arrays.values()) + [self.xs, self.us, self.nlist.start,
-                                                          self.nlist.nbr, self.n_const]
+        nl = self.nlist
+        arrays = list(self.particles.arrays.values()) + [
+            self.xs, self.us, self.n_const, nl.start, nl.nbr, nl.close_start, nl.close_nbr]
         arrays += list(self.particles.spare.values())
         if self.nlist.x_built is not None:
             arrays.append(self.nlist.x_built)

@@ -79,14 +79,26 @@ def min_image(r: float, length: float, periodic: bool) -> float:
 
 
 @njit(inline="always", cache=True)
-def pair_vector(x, i, j, dim, box, periodic):
-    """r_ij = x_j - x_i (minimum image along periodic dims) as a 3-tuple."""
-    rx = min_image(x[j, 0] - x[i, 0], box[0], periodic[0])
-    ry = min_image(x[j, 1] - x[i, 1], box[1], periodic[1])
-    rz = 0.0
-    if dim == 3:
-        rz = min_image(x[j, 2] - x[i, 2], box[2], periodic[2])
+def pair_vector(x, i, j, dim, box, periodic, wrap=True):
+    """r_ij = x_j - x_i (minimum image along periodic dims) as a 3-tuple. ``wrap`` False
+    (no periodic direction) skips the image test; kernels that pass it as a constant get
+    loops the compiler can vectorize."""
+    rx = x[j, 0] - x[i, 0]
+    ry = x[j, 1] - x[i, 1]
+    rz = x[j, 2] - x[i, 2] if dim == 3 else 0.0
+    if wrap:
+        rx = min_image(rx, box[0], periodic[0])
+        ry = min_image(ry, box[1], periodic[1])
+        rz = min_image(rz, box[2], periodic[2]) if dim == 3 else 0.0
     return rx, ry, rz
+
+
+@njit(inline="always", cache=True)
+def any_periodic(periodic, dim):
+    for d in range(dim):
+        if periodic[d]:
+            return True
+    return False
 
 
 @njit(parallel=True, cache=True)
@@ -216,20 +228,75 @@ def _compact(nbr, cap, counts, offsets):
         a = b
 
 
+@njit(parallel=True, cache=True)
+def _close_pairs(x, kind, start, nbr, rc2, dim, box, periodic, cap, out):
+    """Write the fluid–fluid pairs of the list closer than sqrt(rc2), in the list's order,
+    to ``out[i*cap:]`` (at most ``cap`` of them) and return the full counts."""
+    n = x.shape[0]
+    counts = np.zeros(n, dtype=np.int64)
+    for i in prange(n):
+        if kind[i] != FLUID:
+            continue
+        c = 0
+        for k in range(start[i], start[i + 1]):
+            j = nbr[k]
+            if kind[j] != FLUID:
+                continue
+            rx, ry, rz = pair_vector(x, i, j, dim, box, periodic)
+            if rx * rx + ry * ry + rz * rz < rc2:
+                if c < cap:
+                    out[i * cap + c] = j
+                c += 1
+        counts[i] = c
+    return counts
+
+
 def _slots(most: int) -> int:
     """Slots per particle for a largest count ``most``, with a margin for the next builds."""
     return most + most // 8 + 4
 
 
-class NeighborList:
-    """CSR neighbour list: the neighbours of i are ``nbr[start[i]:start[i+1]]`` (uint32)."""
+def _padded_to_csr(fill, n: int, cap: int, buf: np.ndarray):
+    """Run ``fill(cap, buf)``, which writes up to ``cap`` entries per row into ``buf[i*cap:]``
+    and returns the full counts, again with more slots while a row overflows; then compact
+    ``buf`` in place. Returns (offsets, buf, cap) for the next call."""
+    while True:
+        if buf.shape[0] < n * cap:
+            buf = np.empty(n * cap, dtype=np.uint32)
+        counts = fill(cap, buf)
+        most = int(counts.max()) if n else 0
+        if most <= cap:
+            break
+        cap = _slots(most)
+    offsets = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(counts, out=offsets[1:])
+    _compact(buf, cap, counts, offsets)
+    if cap > 2 * _slots(most):
+        # A passing cluster raised cap; give the memory back.
+        cap = _slots(most)
+        buf = buf[: offsets[-1]].copy()
+    return offsets, buf, cap
 
-    def __init__(self, grid: Grid, re: float, skin: float):
+
+class NeighborList:
+    """CSR neighbour list: the neighbours of i are ``nbr[start[i]:start[i+1]]`` (uint32).
+
+    With ``close`` > 0 each build also keeps the sub-list ``close_start``/``close_nbr`` of
+    the fluid–fluid pairs closer than ``close + skin``, in the same order: a short-range model
+    (the collisions) sweeps that instead of every pair, and by the skin argument it holds
+    every fluid pair closer than ``close`` until the next build.
+    """
+
+    def __init__(self, grid: Grid, re: float, skin: float, close: float = 0.0):
         self.grid = grid
         self.re = re
         self.skin = skin
+        self.close = close
         self.start = np.zeros(1, dtype=np.int64)
         self.nbr = np.zeros(0, dtype=np.uint32)
+        self.close_start = np.zeros(1, dtype=np.int64)
+        self.close_nbr = np.zeros(0, dtype=np.uint32)
+        self.close_cap = 4
         self.x_built: np.ndarray | None = None
         if grid.cell * grid.reach < re + skin:
             raise ValueError(f"cells of {grid.cell:g} x {grid.reach} do not span the cutoff "
@@ -262,24 +329,17 @@ class NeighborList:
         else:
             order, start = np.zeros(0, dtype=np.int64), cell_start
         rc2 = (self.re + self.skin) ** 2
-        while True:
-            if self.nbr.shape[0] < n * self.cap:
-                self.nbr = np.empty(n * self.cap, dtype=np.uint32)
-            counts = _pairs(x, kind, coords, order, start, g.nc, g.reach, g.box, g.periodic,
-                            g.dim, rc2, self.cap, self.nbr)
-            most = int(counts.max()) if n else 0
-            if most <= self.cap:
-                break
-            self.cap = _slots(most)
-        offsets = np.zeros(n + 1, dtype=np.int64)
-        np.cumsum(counts, out=offsets[1:])
-        _compact(self.nbr, self.cap, counts, offsets)
-        if self.cap > 2 * _slots(most):
-            # A passing cluster raised cap; give the memory back.
-            self.cap = _slots(most)
-            self.nbr = self.nbr[: offsets[-1]].copy()
-        self.start = offsets
+        self.start, self.nbr, self.cap = _padded_to_csr(
+            lambda cap, buf: _pairs(x, kind, coords, order, start, g.nc, g.reach, g.box,
+                                    g.periodic, g.dim, rc2, cap, buf),
+            n, self.cap, self.nbr)
         self.x_built = x.copy()
+        if self.close > 0.0:
+            rcc2 = (self.close + self.skin) ** 2
+            self.close_start, self.close_nbr, self.close_cap = _padded_to_csr(
+                lambda cap, buf: _close_pairs(x, kind, self.start, self.nbr, rcc2, g.dim,
+                                              g.box, g.periodic, cap, buf),
+                n, self.close_cap, self.close_nbr)
 
     def needs_rebuild_with(self, x: np.ndarray, margin: float) -> bool:
         """True when particles may have moved more than skin/2 since the build, counting a

@@ -14,7 +14,13 @@ is the exact gradient of an energy of the number densities (a Hamiltonian MPS fo
 
 pairwise antisymmetric (momentum is conserved) and, without viscosity, energy conserving;
 m1 = Σ −W'(r) r on the lattice makes it exact for a linear p there. It is accumulated in the
-same tuple, with P_j for p_j, −W'/r for W/r² and −P_i for p̂_i.
+same sums, with P_j for p_j, −W'/r for W/r² and −P_i for p̂_i.
+
+The sweeps are compiled once per dimension and periodicity, each copy with them constant:
+the compiler then drops the branches on them, and vectorizes the corrector's and the number
+density's neighbour loops. The predictor's loop, which gathers seven arrays, stays scalar:
+vectorized (as it is with an int32 ``kind``), it measured slower on the project's machine,
+whose vector gathers are slow.
 """
 
 from __future__ import annotations
@@ -22,55 +28,72 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from llvmlite import ir
+from numba import njit, prange, types
+from numba.extending import intrinsic
 
 from .kernel import weight, weight_slope_over_r
-from .neighbors import pair_vector
+from .neighbors import any_periodic, pair_vector
 from .operators import harmonic_mean
 from .particles import FLUID, WALL
 from .physics.eos import particle_pressure
 
 FAST = dict(parallel=True, fastmath=True, cache=True)
 
-
-@njit(inline="always", cache=True)
-def _min_pressure_add(acc, pj, gw, rx, ry, rz):
-    """Add neighbour j to (Σ p_j r W/r², Σ r W/r², min p_j) held as a 7-tuple (§5)."""
-    ax, ay, az, bx, by, bz, pmin = acc
-    pg = pj * gw
-    return (ax + pg * rx, ay + pg * ry, az + pg * rz, bx + gw * rx, by + gw * ry, bz + gw * rz,
-            pj if pj < pmin else pmin)
+# The minimum p_j of the minimum-pressure gradient is taken over integer keys that order
+# like the pressures: compilers vectorize an integer minimum in a gather loop, not a
+# floating-point one. For doubles, flipping every bit but the sign of negative numbers
+# makes the signed integer order the numerical order; the map is its own inverse.
+_MAGNITUDE = np.int64(0x7FFFFFFFFFFFFFFF)
 
 
-@njit(inline="always", cache=True)
-def _min_pressure_gradient(acc, scale):
-    """scale · Σ (p_j − p̂_i) r W/r² = scale · (Σ p_j r W/r² − p̂_i Σ r W/r²)."""
-    ax, ay, az, bx, by, bz, pmin = acc
-    return scale * (ax - pmin * bx), scale * (ay - pmin * by), scale * (az - pmin * bz)
+@intrinsic
+def _bits_as_float(typingctx, bits):
+    if bits != types.int64:
+        return None
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.DoubleType())
+
+    return types.float64(types.int64), codegen
 
 
-@njit(inline="always", cache=True)
-def _conservative_closing(acc, pf_i):
-    """Put −P_i in the p̂ slot: Σ P_j f r + P_i Σ f r is then Σ (P_i + P_j) f r."""
-    ax, ay, az, bx, by, bz, _ = acc
-    return (ax, ay, az, bx, by, bz, -pf_i)
-
-
-@njit(inline="always", cache=True)
-def _pressure_add(acc, conservative, p, pf, j, r, r2, re, rx, ry, rz):
-    """Add neighbour j to the pressure-force tuple: P_j with −W'/r (conservative) or p_j
-    with W/r² (minimum pressure, §5)."""
-    if conservative:
-        return _min_pressure_add(acc, pf[j], weight_slope_over_r(r, re), rx, ry, rz)
-    return _min_pressure_add(acc, p[j], weight(r, re) / r2, rx, ry, rz)
+@njit(parallel=True, cache=True)
+def pressure_keys(p, out):
+    """Integer keys that order like p (see above)."""
+    bits = p.view(np.int64)
+    for i in prange(p.shape[0]):
+        b = bits[i]
+        out[i] = b ^ ((b >> 63) & _MAGNITUDE)
 
 
 @njit(inline="always", cache=True)
-def _pressure_force(acc, scale, conservative, pf, i):
-    """scale · ∇p from the tuple: Σ (P_i + P_j) f r, or Σ (p_j − p̂_i) W r/r² (pf unread)."""
-    if conservative:
-        acc = _conservative_closing(acc, pf[i])
-    return _min_pressure_gradient(acc, scale)
+def _key_value(key):
+    return _bits_as_float(key ^ ((key >> 63) & _MAGNITUDE))
+
+
+@njit(inline="always", cache=True)
+def _pair_factor(conservative, w, r, r2, re):
+    """−W'(r)/r of the conservative force, or W/r² of the minimum-pressure gradient (§5)."""
+    return weight_slope_over_r(r, re) if conservative else w / r2
+
+
+@njit(inline="always", cache=True)
+def _pressure_add(acc, kj, f, rx, ry, rz):
+    """Add neighbour j (key kj, pair factor f) to acc = (Σ p_j f r, Σ f r, least key)."""
+    ax, ay, az, bx, by, bz, kmin = acc
+    pg = _key_value(kj) * f
+    return (ax + pg * rx, ay + pg * ry, az + pg * rz, bx + f * rx, by + f * ry, bz + f * rz,
+            kj if kj < kmin else kmin)
+
+
+@njit(inline="always", cache=True)
+def _pressure_force(acc, conservative, pk, i, scale):
+    """scale · (Σ p_j f r − p̂ Σ f r): the minimum-pressure gradient with p̂_i = min(p_i,
+    min p_j), or the conservative force Σ (P_i + P_j) f r with −P_i in place of p̂_i."""
+    ax, ay, az, bx, by, bz, kmin = acc
+    p_hat = -_key_value(pk[i]) if conservative else _key_value(kmin)
+    return scale * (ax - p_hat * bx), scale * (ay - p_hat * by), scale * (az - p_hat * bz)
 
 
 @njit(parallel=True, cache=True)
@@ -80,16 +103,9 @@ def force_pressure(p, n, n0, out):
         out[i] = p[i] * (n0 / n[i]) ** 2 if n[i] > 0.0 else 0.0
 
 
-@njit(**FAST)
-def predictor(x, u, p, rho, eta, kind, start, nbr, re, n0, lam, dim, box, periodic, g, dt,
-              alpha, wall_visc, nu_art, xs, us, pf, conservative, m1):
-    """u* = u + Δt [g + viscous − (1−α)∇p/ρ],  x* = x + Δt u*  (§6 step 3, §4.3).
-
-    Wall and dummy neighbours add η_ij = wall_visc · η_i (2 for no slip, 0 for free slip).
-    The artificial viscosity ρ_i ν_art acts between fluid particles only, so that it damps
-    particle noise without adding wall friction. ``conservative`` selects the conservative
-    pressure force with ``pf`` = P (module docstring); otherwise ``pf`` is unused.
-    """
+@njit(inline="always", cache=True)
+def _predictor_rows(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam, dim, box, periodic,
+                    wrap, g, dt, alpha, wall_visc, nu_art, xs, us, conservative, m1):
     n = x.shape[0]
     re2 = re * re
     cv = 2.0 * dim / (lam * n0)
@@ -101,53 +117,75 @@ def predictor(x, u, p, rho, eta, kind, start, nbr, re, n0, lam, dim, box, period
                 us[i, d] = u[i, d]
             continue
         vx = vy = vz = 0.0
-        acc = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, p[i])
+        acc = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, pk[i])
+        eta_i = eta[i]
+        eta_wall = wall_visc * eta_i
+        eta_art = rho[i] * nu_art
         for k in range(start[i], start[i + 1]):
             j = nbr[k]
-            rx, ry, rz = pair_vector(x, i, j, dim, box, periodic)
+            rx, ry, rz = pair_vector(x, i, j, dim, box, periodic, wrap)
             r2 = rx * rx + ry * ry + rz * rz
             if r2 >= re2 or r2 <= 0.0:
                 continue
             r = math.sqrt(r2)
             w = weight(r, re)
             if kind[j] == FLUID:
-                eij = harmonic_mean(eta[i], eta[j]) + rho[i] * nu_art
+                eij = harmonic_mean(eta_i, eta[j]) + eta_art
             else:
-                eij = wall_visc * eta[i]
+                eij = eta_wall
             c = eij * w
             vx += c * (u[j, 0] - u[i, 0])
             vy += c * (u[j, 1] - u[i, 1])
             if dim == 3:
                 vz += c * (u[j, 2] - u[i, 2])
-            acc = _pressure_add(acc, conservative, p, pf, j, r, r2, re, rx, ry, rz)
+            acc = _pressure_add(acc, pk[j], _pair_factor(conservative, w, r, r2, re), rx, ry, rz)
         inv = 1.0 / rho[i]
-        gpx, gpy, gpz = _pressure_force(acc, (1.0 - alpha) * cg * inv, conservative, pf, i)
-        ax = g[0] + cv * vx * inv - gpx
-        ay = g[1] + cv * vy * inv - gpy
-        us[i, 0] = u[i, 0] + dt * ax
-        us[i, 1] = u[i, 1] + dt * ay
+        gpx, gpy, gpz = _pressure_force(acc, conservative, pk, i, (1.0 - alpha) * cg * inv)
+        us[i, 0] = u[i, 0] + dt * (g[0] + cv * vx * inv - gpx)
+        us[i, 1] = u[i, 1] + dt * (g[1] + cv * vy * inv - gpy)
         xs[i, 0] = x[i, 0] + dt * us[i, 0]
         xs[i, 1] = x[i, 1] + dt * us[i, 1]
         if dim == 3:
-            az = g[2] + cv * vz * inv - gpz
-            us[i, 2] = u[i, 2] + dt * az
+            us[i, 2] = u[i, 2] + dt * (g[2] + cv * vz * inv - gpz)
             xs[i, 2] = x[i, 2] + dt * us[i, 2]
 
 
 @njit(**FAST)
-def density_and_pressure(xs, rho0, kind, start, nbr, re, n0, n0_eos, beta, c0, p_min, p_max,
-                         dim, box, periodic, n_const, n, p, wall_eos):
-    """n* at x* for every particle; the EOS for fluid (and wall layers when ``wall_eos``).
+def predictor(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam, dim, box, periodic, g, dt,
+              alpha, wall_visc, nu_art, xs, us, conservative, m1):
+    """u* = u + Δt [g + viscous − (1−α)∇p/ρ],  x* = x + Δt u*  (§6 step 3, §4.3).
 
-    Boundary particles list fluid neighbours only; ``n_const`` adds their fixed
-    boundary–boundary share so that their number density is complete.
+    Wall and dummy neighbours add η_ij = wall_visc · η_i (2 for no slip, 0 for free slip).
+    The artificial viscosity ρ_i ν_art acts between fluid particles only, so that it damps
+    particle noise without adding wall friction. ``pk`` holds ``pressure_keys`` of p, or
+    of P (module docstring) for the conservative force (``conservative``): the one array
+    gathered for the pressure, its minimum taken over the keys.
+
     """
+    wrap = any_periodic(periodic, dim)
+    if not wrap and dim == 2:
+        _predictor_rows(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam,
+                        2, box, periodic, False, g, dt, alpha, wall_visc, nu_art, xs, us,
+                        conservative, m1)
+    elif not wrap:
+        _predictor_rows(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam,
+                        3, box, periodic, False, g, dt, alpha, wall_visc, nu_art, xs, us,
+                        conservative, m1)
+    else:
+        _predictor_rows(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam,
+                        dim, box, periodic, True, g, dt, alpha, wall_visc, nu_art, xs, us,
+                        conservative, m1)
+
+
+@njit(inline="always", cache=True)
+def _density_rows(xs, rho0, kind, start, nbr, re, n0, n0_eos, beta, c0, p_min, p_max, dim, box,
+                  periodic, wrap, n_const, n, p, wall_eos):
     m = xs.shape[0]
     re2 = re * re
     for i in prange(m):
         s = 0.0
         for k in range(start[i], start[i + 1]):
-            rx, ry, rz = pair_vector(xs, i, nbr[k], dim, box, periodic)
+            rx, ry, rz = pair_vector(xs, i, nbr[k], dim, box, periodic, wrap)
             r2 = rx * rx + ry * ry + rz * rz
             if r2 < re2:
                 s += weight(math.sqrt(r2), re)
@@ -158,24 +196,45 @@ def density_and_pressure(xs, rho0, kind, start, nbr, re, n0, n0_eos, beta, c0, p
 
 
 @njit(**FAST)
-def corrector(x, xs, us, u, p, rho, kind, start, nbr, re, n0, dim, box, periodic, dt, alpha,
-              pf, conservative, m1):
-    """u^{k+1} = u* − αΔt ∇p^{k+1}(x*)/ρ;  x^{k+1} = x^k + Δt u^{k+1}  (§6 steps 5–6)."""
+def density_and_pressure(xs, rho0, kind, start, nbr, re, n0, n0_eos, beta, c0, p_min, p_max,
+                         dim, box, periodic, n_const, n, p, wall_eos):
+    """n* at x* for every particle; the EOS for fluid (and wall layers when ``wall_eos``).
+
+    Boundary particles list fluid neighbours only; ``n_const`` adds their fixed
+    boundary–boundary share so that their number density is complete.
+    """
+    wrap = any_periodic(periodic, dim)
+    if not wrap and dim == 2:
+        _density_rows(xs, rho0, kind, start, nbr, re, n0, n0_eos, beta, c0, p_min, p_max,
+                      2, box, periodic, False, n_const, n, p, wall_eos)
+    elif not wrap:
+        _density_rows(xs, rho0, kind, start, nbr, re, n0, n0_eos, beta, c0, p_min, p_max,
+                      3, box, periodic, False, n_const, n, p, wall_eos)
+    else:
+        _density_rows(xs, rho0, kind, start, nbr, re, n0, n0_eos, beta, c0, p_min, p_max,
+                      dim, box, periodic, True, n_const, n, p, wall_eos)
+
+
+@njit(inline="always", cache=True)
+def _corrector_rows(x, xs, us, u, pk, rho, kind, start, nbr, re, n0, dim, box, periodic, wrap,
+                    dt, alpha, conservative, m1):
     m = x.shape[0]
     re2 = re * re
     cg = dim / (m1 if conservative else n0)
     for i in prange(m):
         if kind[i] != FLUID:
             continue
-        acc = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, p[i])
+        acc = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, pk[i])
         for k in range(start[i], start[i + 1]):
             j = nbr[k]
-            rx, ry, rz = pair_vector(xs, i, j, dim, box, periodic)
+            rx, ry, rz = pair_vector(xs, i, j, dim, box, periodic, wrap)
             r2 = rx * rx + ry * ry + rz * rz
             if r2 >= re2 or r2 <= 0.0:
                 continue
-            acc = _pressure_add(acc, conservative, p, pf, j, math.sqrt(r2), r2, re, rx, ry, rz)
-        gpx, gpy, gpz = _pressure_force(acc, alpha * dt * cg / rho[i], conservative, pf, i)
+            r = math.sqrt(r2)
+            f = _pair_factor(conservative, weight(r, re), r, r2, re)
+            acc = _pressure_add(acc, pk[j], f, rx, ry, rz)
+        gpx, gpy, gpz = _pressure_force(acc, conservative, pk, i, alpha * dt * cg / rho[i])
         u[i, 0] = us[i, 0] - gpx
         u[i, 1] = us[i, 1] - gpy
         x[i, 0] += dt * u[i, 0]
@@ -183,6 +242,22 @@ def corrector(x, xs, us, u, p, rho, kind, start, nbr, re, n0, dim, box, periodic
         if dim == 3:
             u[i, 2] = us[i, 2] - gpz
             x[i, 2] += dt * u[i, 2]
+
+
+@njit(**FAST)
+def corrector(x, xs, us, u, pk, rho, kind, start, nbr, re, n0, dim, box, periodic, dt, alpha,
+              conservative, m1):
+    """u^{k+1} = u* − αΔt ∇p^{k+1}(x*)/ρ;  x^{k+1} = x^k + Δt u^{k+1}  (§6 steps 5–6)."""
+    wrap = any_periodic(periodic, dim)
+    if not wrap and dim == 2:
+        _corrector_rows(x, xs, us, u, pk, rho, kind, start, nbr, re, n0,
+                        2, box, periodic, False, dt, alpha, conservative, m1)
+    elif not wrap:
+        _corrector_rows(x, xs, us, u, pk, rho, kind, start, nbr, re, n0,
+                        3, box, periodic, False, dt, alpha, conservative, m1)
+    else:
+        _corrector_rows(x, xs, us, u, pk, rho, kind, start, nbr, re, n0,
+                        dim, box, periodic, True, dt, alpha, conservative, m1)
 
 
 @njit(parallel=True, cache=True)

@@ -9,7 +9,7 @@ import math
 from numba import njit, prange
 
 from ..kernel import weight
-from ..neighbors import pair_vector
+from ..neighbors import any_periodic, pair_vector
 from ..operators import (ZERO9, add_velocity_gradient,
                          pair_velocity_difference, strain_magnitude)
 
@@ -25,28 +25,20 @@ def blended_density(conc, rho_sat, rho_w):
     return conc * rho_sat + (1.0 - conc) * rho_w
 
 
-@njit(parallel=True, fastmath=True, cache=True)
-def material_state(rows, x, u, p, kind, phase, start, nbr, re, n0, dim, box, periodic, mirror,
-                   deviatoric, rho_sat, rho_w, e_mag, conc, p_smooth, rho):
-    """For the fluid particles ``rows``: |E| (§7), C_i = Σ_sed W / Σ_fluid W (§3, 0 without
-    fluid neighbours), p̃_i = max(0, Σ p_j W / Σ W) over fluid neighbours (§8.1, p_i without
-    them), and ρ_i of sediment particles (§3). Boundary rows keep their zeros.
-
-    ``rows`` lists the particles to update (all fluid rows, or only the sediment when a
-    Newtonian water without SPS needs none of this): looping over them, rather than over
-    all rows skipping the others, shares the work evenly between threads, since a spatial
-    sort puts the bed in one block of rows."""
+@njit(inline="always", cache=True)
+def _material_rows(rows, x, u, p, kind, phase, start, nbr, re, n0, dim, box, periodic, wrap,
+                   mirror, deviatoric, rho_sat, rho_w, e_mag, conc, p_smooth, rho):
     re2 = re * re
+    cg = dim / n0
     for k in prange(rows.shape[0]):
         i = rows[k]
-        cg = dim / n0
         g = ZERO9
         sw = 0.0
         ss = 0.0
         sp = 0.0
         for kk in range(start[i], start[i + 1]):
             j = nbr[kk]
-            rx, ry, rz = pair_vector(x, i, j, dim, box, periodic)
+            rx, ry, rz = pair_vector(x, i, j, dim, box, periodic, wrap)
             r2 = rx * rx + ry * ry + rz * rz
             if r2 >= re2:
                 continue
@@ -68,3 +60,27 @@ def material_state(rows, x, u, p, kind, phase, start, nbr, re, n0, dim, box, per
             p_smooth[i] = max(0.0, p[i])
         if phase[i] == SEDIMENT:
             rho[i] = blended_density(conc[i], rho_sat, rho_w)
+
+
+@njit(parallel=True, fastmath=True, cache=True)
+def material_state(rows, x, u, p, kind, phase, start, nbr, re, n0, dim, box, periodic, mirror,
+                   deviatoric, rho_sat, rho_w, e_mag, conc, p_smooth, rho):
+    """For the fluid particles ``rows``: |E| (§7), C_i = Σ_sed W / Σ_fluid W (§3, 0 without
+    fluid neighbours), p̃_i = max(0, Σ p_j W / Σ W) over fluid neighbours (§8.1, p_i without
+    them), and ρ_i of sediment particles (§3). Boundary rows keep their zeros.
+
+    ``rows`` lists the particles to update (all fluid rows, or only the sediment when a
+    Newtonian water without SPS needs none of this): looping over them, rather than over
+    all rows skipping the others, shares the work evenly between threads, since a spatial
+    sort puts the bed in one block of rows. Compiled with the dimension and periodicity
+    constant, like the sweeps of ``stepping``."""
+    wrap = any_periodic(periodic, dim)
+    if not wrap and dim == 2:
+        _material_rows(rows, x, u, p, kind, phase, start, nbr, re, n0, 2, box, periodic, False,
+                       mirror, deviatoric, rho_sat, rho_w, e_mag, conc, p_smooth, rho)
+    elif not wrap:
+        _material_rows(rows, x, u, p, kind, phase, start, nbr, re, n0, 3, box, periodic, False,
+                       mirror, deviatoric, rho_sat, rho_w, e_mag, conc, p_smooth, rho)
+    else:
+        _material_rows(rows, x, u, p, kind, phase, start, nbr, re, n0, dim, box, periodic, True,
+                       mirror, deviatoric, rho_sat, rho_w, e_mag, conc, p_smooth, rho)
