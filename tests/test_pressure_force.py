@@ -99,3 +99,24 @@ def test_conservative_force_is_the_gradient_of_an_energy_of_the_number_densities
             xm[i, d] -= h
             dE = (energy(xp) - energy(xm)) / (2 * h)
             assert a[i, d] == pytest.approx(-dE, rel=1e-6, abs=1e-9 * np.abs(a).max())
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_minimum_pressure_gradient_equals_its_formula(dim):
+    """(D/n0) Σ (p_j − p̂_i) r W/r², p̂_i = min(p_i, min_j p_j) over the neighbours within r_e
+    (method.md §5), on a disordered cloud with negative pressures too: the sweep takes the
+    minimum over integer keys of p, which must order like the pressures."""
+    x = _cloud(dim, 9 if dim == 2 else 6, 0.3, seed=3)
+    n = len(x)
+    re = (4.0 if dim == 2 else 3.2) * L0
+    p = np.random.default_rng(4).uniform(-50.0, 100.0, n)
+    rho = np.full(n, 1000.0)
+    a, c = _acceleration(x, p, _number_density(x, re), rho, re, False)
+    r = x[None, :, :] - x[:, None, :]  # r_ij = x_j − x_i
+    d = np.sqrt((r**2).sum(-1))
+    np.fill_diagonal(d, np.inf)
+    near = d < re
+    p_hat = np.minimum(p, np.where(near, p[None, :], np.inf).min(1))
+    f = np.where(near, weight_np(d, re) / d**2, 0.0)
+    want = -(dim / c.n0) * ((p[None, :] - p_hat[:, None])[..., None] * f[..., None] * r).sum(1)
+    np.testing.assert_allclose(a, want / rho[:, None], rtol=1e-9, atol=1e-9 * np.abs(want).max() / 1000)

@@ -18,9 +18,10 @@ same sums, with P_j for p_j, −W'/r for W/r² and −P_i for p̂_i.
 
 The sweeps are compiled once per dimension and periodicity, each copy with them constant:
 the compiler then drops the branches on them, and vectorizes the corrector's and the number
-density's neighbour loops. The predictor's loop, which gathers seven arrays, stays scalar:
-vectorized (as it is with an int32 ``kind``), it measured slower on the project's machine,
-whose vector gathers are slow.
+density's neighbour loops. The predictor's loop gathers seven values per pair (x, u, η,
+kind, the pressure key) and stays scalar, because ``kind`` is a byte array: vectorized, as
+it is with an int32 ``kind``, it measured slower on the project's machine, whose vector
+gathers are slow (1.77 against 1.37 reference passes at 36k particles).
 """
 
 from __future__ import annotations
