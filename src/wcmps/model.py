@@ -120,9 +120,10 @@ class Model:
         n = self.particles.n
         self.xs = np.zeros((n, self.dim))
         self.us = np.zeros((n, self.dim))
-        # P = p (n0/n)² of the conservative force; the minimum-pressure form reads p itself.
+        # P = p (n0/n)² of the conservative force, and the keys of the pressure the force
+        # reads (stepping.pressure_keys of p, or of P): the sweeps gather only the keys.
         self.pf = np.zeros(n) if self.conservative else np.zeros(0)
-        self.pk = np.zeros(n, dtype=np.int64)  # stepping.pressure_keys of p or P
+        self.pk = np.zeros(n, dtype=np.int64)
 
     def _update_pressure_scratch(self) -> None:
         """The keys of the pressure the force reads (p, or P), wherever p or n change or the
