@@ -28,10 +28,9 @@ def _acceleration(x, p, nd, rho, re, conservative, dt=1e-3):
     grid = make_grid([-L0] * dim, [k + L0] * dim, [False] * dim, re)
     nl = NeighborList(grid, re, 0.0)
     nl.build(x, np.zeros(n, np.uint8))
-    pf = p * (c.n0 / nd) ** 2
     xs, us = np.zeros_like(x), np.zeros_like(x)
     pk = np.zeros(n, np.int64)
-    stepping.pressure_keys(pf if conservative else p, pk)
+    stepping.pressure_keys(p, nd, c.n0, conservative, pk)
     stepping.predictor(x, np.zeros_like(x), pk, rho, np.zeros(n), np.zeros(n, np.uint8), nl.start,
                        nl.nbr, re, c.n0, c.lam, dim, grid.box, grid.periodic, np.zeros(3), dt,
                        0.0, 0.0, 0.0, xs, us, conservative, c.m1)

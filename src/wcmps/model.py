@@ -120,18 +120,14 @@ class Model:
         n = self.particles.n
         self.xs = np.zeros((n, self.dim))
         self.us = np.zeros((n, self.dim))
-        # P = p (n0/n)² of the conservative force, and the keys of the pressure the force
-        # reads (stepping.pressure_keys of p, or of P): the sweeps gather only the keys.
-        self.pf = np.zeros(n) if self.conservative else np.zeros(0)
+        # The keys of the pressure the force reads (p, or P = p (n0/n)² of the conservative
+        # force): the sweeps gather only the keys.
         self.pk = np.zeros(n, dtype=np.int64)
 
     def _update_pressure_scratch(self) -> None:
-        """The keys of the pressure the force reads (p, or P), wherever p or n change or the
-        rows move."""
+        """The pressure keys, wherever p or n change or the rows move."""
         P = self.particles
-        if self.conservative:
-            stepping.force_pressure(P.p, P.nd, self.n0, self.pf)
-        stepping.pressure_keys(self.pf if self.conservative else P.p, self.pk)
+        stepping.pressure_keys(P.p, P.nd, self.n0, self.conservative, self.pk)
 
     def _boundary_setup(self) -> None:
         """Constant boundary–boundary share of the boundary number density, and dummy→wall map."""
@@ -211,7 +207,7 @@ class Model:
                          f"{int(P.id[k])} at {P.x[k].round(4).tolist()} with velocity "
                          f"{P.u[k].round(3).tolist()} m/s") from None
         self.force_rebuild = False
-        self._update_pressure_scratch()  # pf, pk are scratch: not permuted with the particles
+        self._update_pressure_scratch()  # pk is scratch: not permuted with the particles
         self._refresh_fluid_rows()
         if hasattr(self, "_dummy_map"):
             self._refresh_boundary_rows()

@@ -49,28 +49,37 @@ _MAGNITUDE = np.int64(0x7FFFFFFFFFFFFFFF)
 
 
 @intrinsic
-def _bits_as_float(typingctx, bits):
-    if bits != types.int64:
+def _bitcast(typingctx, v):
+    """The bits of a float64 as an int64, or of an int64 as a float64."""
+    if v == types.float64:
+        to, sig = ir.IntType(64), types.int64(types.float64)
+    elif v == types.int64:
+        to, sig = ir.DoubleType(), types.float64(types.int64)
+    else:
         return None
 
     def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], ir.DoubleType())
+        return builder.bitcast(args[0], to)
 
-    return types.float64(types.int64), codegen
+    return sig, codegen
 
 
 @njit(parallel=True, cache=True)
-def pressure_keys(p, out):
-    """Integer keys that order like p (see above)."""
-    bits = p.view(np.int64)
+def pressure_keys(p, n, n0, conservative, out):
+    """Integer keys that order like the pressure the force reads (see above): p, or for the
+    conservative force P_i = p_i (n0/n_i)² (0 where n_i = 0)."""
     for i in prange(p.shape[0]):
-        b = bits[i]
+        if conservative:
+            v = p[i] * (n0 / n[i]) ** 2 if n[i] > 0.0 else 0.0
+        else:
+            v = p[i]
+        b = _bitcast(v)
         out[i] = b ^ ((b >> 63) & _MAGNITUDE)
 
 
 @njit(inline="always", cache=True)
 def _key_value(key):
-    return _bits_as_float(key ^ ((key >> 63) & _MAGNITUDE))
+    return _bitcast(key ^ ((key >> 63) & _MAGNITUDE))
 
 
 @njit(inline="always", cache=True)
@@ -95,13 +104,6 @@ def _pressure_force(acc, conservative, pk, i, scale):
     ax, ay, az, bx, by, bz, kmin = acc
     p_hat = -_key_value(pk[i]) if conservative else _key_value(kmin)
     return scale * (ax - p_hat * bx), scale * (ay - p_hat * by), scale * (az - p_hat * bz)
-
-
-@njit(parallel=True, cache=True)
-def force_pressure(p, n, n0, out):
-    """P_i = p_i (n0/n_i)² of the conservative pressure force (0 where n_i = 0)."""
-    for i in prange(p.shape[0]):
-        out[i] = p[i] * (n0 / n[i]) ** 2 if n[i] > 0.0 else 0.0
 
 
 @njit(inline="always", cache=True)
