@@ -20,13 +20,14 @@ def _cloud(dim, k, jitter, seed=0):
     return x + jitter * L0 * rng.uniform(-1, 1, x.shape)
 
 
-def _acceleration(x, p, nd, rho, re, conservative, dt=1e-3):
-    """−∇p/ρ as the predictor applies it (all particles fluid, no walls)."""
+def _acceleration(x, p, nd, rho, re, conservative, dt=1e-3, skin=0.0):
+    """−∇p/ρ as the predictor applies it (all particles fluid, no walls); with a ``skin`` the
+    list holds pairs beyond r_e as well, which must add nothing."""
     n, dim = x.shape
     c = lattice_constants(L0, re, dim)
     k = x.max() + L0
-    grid = make_grid([-L0] * dim, [k + L0] * dim, [False] * dim, re)
-    nl = NeighborList(grid, re, 0.0)
+    grid = make_grid([-L0] * dim, [k + L0] * dim, [False] * dim, re + skin)
+    nl = NeighborList(grid, re, skin)
     nl.build(x, np.zeros(n, np.uint8))
     xs, us = np.zeros_like(x), np.zeros_like(x)
     pk = np.zeros(n, np.int64)
@@ -104,13 +105,14 @@ def test_conservative_force_is_the_gradient_of_an_energy_of_the_number_densities
 def test_minimum_pressure_gradient_equals_its_formula(dim):
     """(D/n0) Σ (p_j − p̂_i) r W/r², p̂_i = min(p_i, min_j p_j) over the neighbours within r_e
     (method.md §5), on a disordered cloud with negative pressures too: the sweep takes the
-    minimum over integer keys of p, which must order like the pressures."""
+    minimum over integer keys of p, which must order like the pressures, and over the pairs
+    within r_e only, though the list (with a skin) holds more."""
     x = _cloud(dim, 9 if dim == 2 else 6, 0.3, seed=3)
     n = len(x)
     re = (4.0 if dim == 2 else 3.2) * L0
     p = np.random.default_rng(4).uniform(-50.0, 100.0, n)
     rho = np.full(n, 1000.0)
-    a, c = _acceleration(x, p, _number_density(x, re), rho, re, False)
+    a, c = _acceleration(x, p, _number_density(x, re), rho, re, False, skin=1.5 * L0)
     r = x[None, :, :] - x[:, None, :]  # r_ij = x_j − x_i
     d = np.sqrt((r**2).sum(-1))
     np.fill_diagonal(d, np.inf)

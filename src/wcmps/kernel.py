@@ -25,6 +25,16 @@ def weight_slope_over_r(r: float, re: float) -> float:
     return 3.0 * q * q / (re * r)
 
 
+@njit(inline="always", cache=True)
+def support(r2: float, re2: float):
+    """(r², inside) for a listed pair: one beyond r_e (the list keeps the pairs within the
+    skin too) or a coincident one is evaluated at r = r_e, where W and W' vanish, so it
+    adds nothing and the neighbour loops carry no branch on it. In disordered flow that
+    branch is taken at random: mispredicted, it cost the predictor a third of its time."""
+    inside = (r2 < re2) & (r2 > 0.0)
+    return (r2 if inside else re2), inside
+
+
 def weight_np(r: np.ndarray, re: float) -> np.ndarray:
     """Vectorised weight for reference code and geometry set-up."""
     q = np.clip(1.0 - np.asarray(r) / re, 0.0, None)

@@ -26,9 +26,7 @@ def gradient_weight(r2: float, re: float) -> float:
 def harmonic_mean(a: float, b: float) -> float:
     """η_ij = 2 η_i η_j / (η_i + η_j), 0 when both vanish (§4.3)."""
     s = a + b
-    if s <= 0.0:
-        return 0.0
-    return 2.0 * a * b / s
+    return 2.0 * a * b / (s if s > 0.0 else 1.0)
 
 
 @njit(parallel=True, cache=True)
@@ -67,12 +65,11 @@ def add_velocity_gradient(g, ux, uy, uz, w, rx, ry, rz):
 def pair_velocity_difference(u, i, j, kind, dim, mirror):
     """u_j − u_i; a boundary neighbour carries its imposed velocity (0, stored in u), or with
     ``mirror`` the no-slip mirror −u_i."""
-    if mirror and kind[j] != 0:
-        ux, uy = -2.0 * u[i, 0], -2.0 * u[i, 1]
-        uz = -2.0 * u[i, 2] if dim == 3 else 0.0
-    else:
-        ux, uy = u[j, 0] - u[i, 0], u[j, 1] - u[i, 1]
-        uz = u[j, 2] - u[i, 2] if dim == 3 else 0.0
+    # selects, not branches: the loops that call it stay branch-free (kernel.support)
+    wall = mirror & (kind[j] != 0)
+    ux = -2.0 * u[i, 0] if wall else u[j, 0] - u[i, 0]
+    uy = -2.0 * u[i, 1] if wall else u[j, 1] - u[i, 1]
+    uz = (-2.0 * u[i, 2] if wall else u[j, 2] - u[i, 2]) if dim == 3 else 0.0
     return ux, uy, uz
 
 

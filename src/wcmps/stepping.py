@@ -17,11 +17,11 @@ m1 = Σ −W'(r) r on the lattice makes it exact for a linear p there. It is acc
 same sums, with P_j for p_j, −W'/r for W/r² and −P_i for p̂_i.
 
 The sweeps are compiled once per dimension and periodicity, each copy with them constant:
-the compiler then drops the branches on them, and vectorizes the corrector's and the number
-density's neighbour loops. The predictor's loop gathers seven values per pair (x, u, η,
-kind, the pressure key) and stays scalar, because ``kind`` is a byte array: vectorized, as
-it is with an int32 ``kind``, it measured slower on the project's machine, whose vector
-gathers are slow (1.77 against 1.37 reference passes at 36k particles).
+the compiler then drops the branches on them. The neighbour loops have no other branch
+either (pairs outside the support add zeros, ``kernel.support``; the rest are selects), so
+the compiler vectorizes them all. A branch per pair on the support cost little while the
+particles sat on their lattice and a third of the predictor's time once the flow had
+mixed them, when it goes either way at random.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ from llvmlite import ir
 from numba import njit, prange, types
 from numba.extending import intrinsic
 
-from .kernel import weight, weight_slope_over_r
+from .kernel import support, weight, weight_slope_over_r
 from .neighbors import any_periodic, pair_vector
 from .operators import harmonic_mean
 from .particles import FLUID, WALL
@@ -46,6 +46,7 @@ FAST = dict(parallel=True, fastmath=True, cache=True)
 # floating-point one. For doubles, flipping every bit but the sign of negative numbers
 # makes the signed integer order the numerical order; the map is its own inverse.
 _MAGNITUDE = np.int64(0x7FFFFFFFFFFFFFFF)
+_NO_KEY = _MAGNITUDE  # above every pressure's key
 
 
 @intrinsic
@@ -89,12 +90,14 @@ def _pair_factor(conservative, w, r, r2, re):
 
 
 @njit(inline="always", cache=True)
-def _pressure_add(acc, kj, f, rx, ry, rz):
-    """Add neighbour j (key kj, pair factor f) to acc = (Σ p_j f r, Σ f r, least key)."""
+def _pressure_add(acc, kj, inside, f, rx, ry, rz):
+    """Add neighbour j (key kj, pair factor f) to acc = (Σ p_j f r, Σ f r, least key); a pair
+    outside the support (``kernel.support``) has f = 0 and leaves the least key alone."""
     ax, ay, az, bx, by, bz, kmin = acc
     pg = _key_value(kj) * f
+    kin = kj if inside else _NO_KEY
     return (ax + pg * rx, ay + pg * ry, az + pg * rz, bx + f * rx, by + f * ry, bz + f * rz,
-            kj if kj < kmin else kmin)
+            kin if kin < kmin else kmin)
 
 
 @njit(inline="always", cache=True)
@@ -127,21 +130,17 @@ def _predictor_rows(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam, dim, box,
         for k in range(start[i], start[i + 1]):
             j = nbr[k]
             rx, ry, rz = pair_vector(x, i, j, dim, box, periodic, wrap)
-            r2 = rx * rx + ry * ry + rz * rz
-            if r2 >= re2 or r2 <= 0.0:
-                continue
+            r2, inside = support(rx * rx + ry * ry + rz * rz, re2)
             r = math.sqrt(r2)
             w = weight(r, re)
-            if kind[j] == FLUID:
-                eij = harmonic_mean(eta_i, eta[j]) + eta_art
-            else:
-                eij = eta_wall
-            c = eij * w
+            eij = harmonic_mean(eta_i, eta[j]) + eta_art
+            c = (eij if kind[j] == FLUID else eta_wall) * w
             vx += c * (u[j, 0] - u[i, 0])
             vy += c * (u[j, 1] - u[i, 1])
             if dim == 3:
                 vz += c * (u[j, 2] - u[i, 2])
-            acc = _pressure_add(acc, pk[j], _pair_factor(conservative, w, r, r2, re), rx, ry, rz)
+            acc = _pressure_add(acc, pk[j], inside, _pair_factor(conservative, w, r, r2, re),
+                                rx, ry, rz)
         inv = 1.0 / rho[i]
         gpx, gpy, gpz = _pressure_force(acc, conservative, pk, i, (1.0 - alpha) * cg * inv)
         us[i, 0] = u[i, 0] + dt * (g[0] + cv * vx * inv - gpx)
@@ -231,12 +230,10 @@ def _corrector_rows(x, xs, us, u, pk, rho, kind, start, nbr, re, n0, dim, box, p
         for k in range(start[i], start[i + 1]):
             j = nbr[k]
             rx, ry, rz = pair_vector(xs, i, j, dim, box, periodic, wrap)
-            r2 = rx * rx + ry * ry + rz * rz
-            if r2 >= re2 or r2 <= 0.0:
-                continue
+            r2, inside = support(rx * rx + ry * ry + rz * rz, re2)
             r = math.sqrt(r2)
             f = _pair_factor(conservative, weight(r, re), r, r2, re)
-            acc = _pressure_add(acc, pk[j], f, rx, ry, rz)
+            acc = _pressure_add(acc, pk[j], inside, f, rx, ry, rz)
         gpx, gpy, gpz = _pressure_force(acc, conservative, pk, i, alpha * dt * cg / rho[i])
         u[i, 0] = us[i, 0] - gpx
         u[i, 1] = us[i, 1] - gpy

@@ -8,7 +8,7 @@ import math
 
 from numba import njit, prange
 
-from ..kernel import weight
+from ..kernel import support, weight
 from ..neighbors import any_periodic, pair_vector
 from ..operators import (ZERO9, add_velocity_gradient,
                          pair_velocity_difference, strain_magnitude)
@@ -39,18 +39,14 @@ def _material_rows(rows, x, u, p, kind, phase, start, nbr, re, n0, dim, box, per
         for kk in range(start[i], start[i + 1]):
             j = nbr[kk]
             rx, ry, rz = pair_vector(x, i, j, dim, box, periodic, wrap)
-            r2 = rx * rx + ry * ry + rz * rz
-            if r2 >= re2:
-                continue
+            r2, inside = support(rx * rx + ry * ry + rz * rz, re2)
             w = weight(math.sqrt(r2), re)
             ux, uy, uz = pair_velocity_difference(u, i, j, kind, dim, mirror)
-            g = add_velocity_gradient(g, ux, uy, uz, cg * w / r2 if r2 > 0.0 else 0.0, rx, ry, rz)
-            if kind[j] != FLUID:
-                continue
-            sw += w
-            sp += w * p[j]
-            if phase[j] == SEDIMENT:
-                ss += w
+            g = add_velocity_gradient(g, ux, uy, uz, cg * w / r2, rx, ry, rz)
+            wf = w if kind[j] == FLUID else 0.0
+            sw += wf
+            sp += wf * p[j]
+            ss += wf if phase[j] == SEDIMENT else 0.0
         e_mag[i] = strain_magnitude(g, dim, deviatoric)
         if sw > 0.0:
             conc[i] = ss / sw

@@ -70,7 +70,10 @@ def _hydrostatic(sim, out: Path, quick: bool) -> dict:
     t = tab["time"]
     late = t >= 0.5 * t[-1]
     rho, g = m.water.density, abs(m.case.physics.gravity[-1])
-    surface = tab["h_surface"][late].mean()
+    # The free surface: the top particle averaged over the level probes spread across the
+    # tank ("surface*"). At one x the top particle rides on the surface's noise: a bump of
+    # 0.3 l0 over the centre probe moved its reading by 1.2 mm (docs/validation.md).
+    surface = np.mean([tab[c][late].mean() for c in tab if c.startswith("h_surface")])
     # The weight of the water above a probe, from the fill: the fluid's volume N l0^D spread
     # over the tank floor (ignores the fluid's 0.1-1 % compression). Reported beside the
     # depth below the top particle, which a denser top layer shifts (docs/validation.md).
