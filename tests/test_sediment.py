@@ -100,7 +100,7 @@ def test_column_bed_pressure_does_not_jump_when_top_particles_swap_rank():
         P.x[top[k], 1] += 1e-9  # particle k is the highest
         P.p_s[:] = p_tilde
         P.p_s[top] += [40.0, -40.0]  # different p̃ (as at a side wall)
-        m.effective_pressure.compute(P)
+        m.effective_pressure.compute(P, m.sediment_rows)
         results.append(P.p_s[below].copy())
     np.testing.assert_allclose(results[0], results[1], atol=1e-4)
 
@@ -122,14 +122,24 @@ def test_dry_bed_uses_total_pressure_and_grain_density():
     np.testing.assert_allclose(P.inertial[sel], expected_I, rtol=1e-9)
 
 
+def _lone_grain(m: Model) -> int:
+    """Turn the water particle at (0.1525, 0.1525) into sediment; its row after the rebuild
+    that the model's per-phase row lists need."""
+    P = m.particles
+    k = int(np.nonzero((P.kind == FLUID) & np.isclose(P.x[:, 1], 0.1525)
+                       & np.isclose(P.x[:, 0], 0.1525))[0][0])
+    P.phase[k] = SEDIMENT
+    pid = P.id[k]
+    m.rebuild()
+    return int(np.nonzero(P.id == pid)[0][0])
+
+
 def test_dilute_sediment_has_floor_pressure_and_water_viscosity():
     m = Model(bed_case())
     P = m.particles
     # A lone sediment particle in the water: C = 0 (§3), p_s = floor (§8.4), friction scaled
     # to zero (§9.6), so its viscosity is the water's floor.
-    k = int(np.nonzero((P.kind == FLUID) & np.isclose(P.x[:, 1], 0.1525)
-                       & np.isclose(P.x[:, 0], 0.1525))[0][0])
-    P.phase[k] = SEDIMENT
+    k = _lone_grain(m)
     hydrostatic_state(m)
     assert P.conc[k] == 0.0
     assert P.p_s[k] == m.case.physics.p_s_floor
@@ -137,7 +147,7 @@ def test_dilute_sediment_has_floor_pressure_and_water_viscosity():
     assert P.rho[k] == RHO_W
     # Without the weakening it keeps its (floor-pressure) friction.
     m2 = Model(bed_case(**{"materials.sediment.dilute_weakening": "false"}))
-    m2.particles.phase[k] = SEDIMENT
+    k = _lone_grain(m2)
     hydrostatic_state(m2)
     assert m2.particles.eta[k] > 1e-2
 

@@ -329,8 +329,8 @@ class Model:
         if water_too:  # otherwise the water's η is the constant set at start
             self.rheology.effective_viscosity(P.e_mag, P.kind, P.phase, P.eta)
         if self.mu_i is not None:
-            wet = self.effective_pressure.compute(P)
-            self.mu_i.effective_viscosity(P, wet)
+            wet = self.effective_pressure.compute(P, self.sediment_rows)
+            self.mu_i.effective_viscosity(P, wet, self.sediment_rows)
         if self.sps is not None:
             self.sps.add(P)
 

@@ -76,13 +76,14 @@ def column_surfaces(x, kind, phase, conc, p_smooth, col, ncol, vert, l0, rho_sat
 
 
 @njit(parallel=True, cache=True)
-def column_pressure(x, kind, phase, conc, col, vert, bed_z, bed_p, water_z, mode, rho_sat,
+def column_pressure(rows, x, conc, col, vert, bed_z, bed_p, water_z, mode, rho_sat,
                     rho_w, g, half, floor, p_s, wet):
-    """p_s from p̃ (held in ``p_s`` on entry) per §8.3–8.4, in place, for sediment particles."""
+    """p_s from p̃ (held in ``p_s`` on entry) per §8.3–8.4, in place, for the sediment
+    particles ``rows`` (a list rather than a test of every row: a spatial sort puts the bed
+    in one block of rows, which a split of all rows would give to one thread)."""
     buoyant = (rho_sat - rho_w) / rho_sat
-    for i in prange(x.shape[0]):
-        if kind[i] != FLUID or phase[i] != SEDIMENT:
-            continue
+    for k in prange(rows.shape[0]):
+        i = rows[k]
         c = col[i]
         w = water_z[c] > -np.inf
         wet[i] = w
@@ -120,15 +121,16 @@ class ColumnEffectivePressure:
         k = np.clip(k, 0, self.shape - 1)
         return np.ravel_multi_index(tuple(k.T), tuple(self.shape)) if self.dim == 3 else k[:, 0]
 
-    def compute(self, P) -> np.ndarray:
-        """Fill P.p_s (holding p̃ on entry) for sediment; return the wet flag per particle."""
+    def compute(self, P, rows: np.ndarray) -> np.ndarray:
+        """Fill P.p_s (holding p̃ on entry) for the sediment particles ``rows``; return the
+        wet flag per particle."""
         vert = self.dim - 1
         col = self.columns(P.x)
         bed_z, bed_p, water_z = column_surfaces(P.x, P.kind, P.phase, P.conc, P.p_s, col,
                                                 self.ncol, vert, self.l0, self.rho_sat,
                                                 self.g)
         wet = np.zeros(P.n, np.bool_)
-        column_pressure(P.x, P.kind, P.phase, P.conc, col, vert, bed_z, bed_p, water_z,
+        column_pressure(rows, P.x, P.conc, col, vert, bed_z, bed_p, water_z,
                         self.mode, self.rho_sat, self.rho_w, self.g, 0.5 * self.l0, self.floor,
                         P.p_s, wet)
         return wet

@@ -91,14 +91,13 @@ def herschel_bulkley_field(e_mag, kind, phase, which, tau_y, consistency, n_inde
 
 
 @njit(parallel=True, cache=True)
-def mu_i_field(e_mag, p_s, conc, wet, kind, phase, d_s, mu1, mu2, i0, m, rho_wet, rho_dry,
+def mu_i_field(rows, e_mag, p_s, conc, wet, d_s, mu1, mu2, i0, m, rho_wet, rho_dry,
                k_gamma, eta_max, dilute, eta_min, inertial, eta):
-    """η_i and I_i of every sediment particle (§9.2–9.6); ρ_I = ρ_w C_d where the column
-    holds water, ρ_grain where it is dry. [C] η_i ≥ eta_min (the water viscosity), so that
-    dilute grains, whose friction §9.6 removes, still feel the fluid's viscosity."""
-    for i in prange(e_mag.shape[0]):
-        if kind[i] != 0 or phase[i] != 1:
-            continue
+    """η_i and I_i of the sediment particles ``rows`` (§9.2–9.6); ρ_I = ρ_w C_d where the
+    column holds water, ρ_grain where it is dry. [C] η_i ≥ eta_min (the water viscosity), so
+    that dilute grains, whose friction §9.6 removes, still feel the fluid's viscosity."""
+    for k in prange(rows.shape[0]):
+        i = rows[k]
         a1, a2 = mu1, mu2
         if dilute:
             a1 = dilute_scale(mu1, conc[i])
@@ -137,9 +136,9 @@ class MuI:
         self.rho_wet = water_density * sediment.drag_coefficient
         self.rho_dry = sediment.grain_density
 
-    def effective_viscosity(self, P, wet) -> None:
+    def effective_viscosity(self, P, wet, rows) -> None:
         s = self.s
-        mu_i_field(P.e_mag, P.p_s, P.conc, wet, P.kind, P.phase, s.diameter, s.mu1, s.mu2, s.i0,
+        mu_i_field(rows, P.e_mag, P.p_s, P.conc, wet, s.diameter, s.mu1, s.mu2, s.i0,
                    s.regularization_m, self.rho_wet, self.rho_dry, s.k_gamma, s.eta_max,
                    s.dilute_weakening, self.eta_min, P.inertial, P.eta)
 
