@@ -37,6 +37,24 @@ def test_neighbor_list_equals_brute_force(n, dim, periodic, seed, cutoff, reach,
                 x[:, d] = np.mod(x[:, d], hi[d])
 
 
+def test_a_row_that_exactly_fills_its_slots_is_built_again():
+    """The build stores every candidate and uses a row's last slot as scratch once the row
+    is full: a row with exactly as many neighbours as slots must not keep a scratch entry.
+    On a lattice every interior row is that full and its last cells scanned hold
+    candidates beyond the cutoff."""
+    g1 = (np.arange(15) + 0.5) / 15
+    x = np.stack(np.meshgrid(g1, g1), -1).reshape(-1, 2)
+    n, cut = len(x), 2.5 / 15
+    grid = make_grid([0.0, 0.0], [1.0, 1.0], [False, False], cut)
+    nl = NeighborList(grid, cut, 0.0)
+    order, cell_start = nl.sort_order(x)
+    x = x[order]
+    nl.build(x, np.zeros(n, np.uint8), cell_start)
+    nl.cap = int(np.diff(nl.start).max())  # the fullest rows fill their slots exactly
+    nl.build(x, np.zeros(n, np.uint8), cell_start)
+    assert {(i, int(j)) for i in range(n) for j in nl.pairs_of(i)} == brute_force_pairs(x, cut)
+
+
 def test_boundary_particles_list_only_fluid():
     rng = np.random.default_rng(1)
     x = rng.random((200, 2))

@@ -158,13 +158,19 @@ def _wrap(c, nc, periodic):
 
 @njit(parallel=True, cache=True)
 def _pairs(x, kind, coords, order, start, nc, reach, box, periodic, dim, rc2, cap, nbr):
-    """Write the neighbours of particle i to ``nbr[i*cap:]`` (at most ``cap`` of them) and
-    return the full counts. Cell c holds rows ``order[start[c]:start[c+1]]``, or those rows
-    themselves when ``order`` is empty."""
+    """Write the neighbours of particle i to ``nbr[i*cap:]`` (fewer than ``cap`` of them)
+    and return the counts, more than ``cap`` for a row that did not fit. Cell c holds rows
+    ``order[start[c]:start[c+1]]``, or those rows themselves when ``order`` is empty.
+
+    Every candidate is stored and the count advances only for a neighbour: no branch on
+    the distance test, which goes either way at random once the particles have mixed (the
+    build took 1.5 times as long with it). The row's last slot takes the stores once the
+    row is full, so a row of exactly ``cap`` neighbours is reported as not fitting."""
     n = x.shape[0]
     counts = np.zeros(n, dtype=np.int64)
     zr = reach if dim == 3 else 0
     ordered = order.shape[0] > 0  # empty: the particles are already in cell order
+    last = cap - 1
     for i in prange(n):
         cnt = 0
         bnd = kind[i] != FLUID
@@ -185,14 +191,13 @@ def _pairs(x, kind, coords, order, start, nc, reach, box, periodic, dim, rc2, ca
                     c = cx + row
                     for jj in range(start[c], start[c + 1]):
                         j = order[jj] if ordered else jj
-                        if j == i or (bnd and kind[j] != FLUID):
-                            continue
                         rx, ry, rz = pair_vector(x, i, j, dim, box, periodic)
-                        if rx * rx + ry * ry + rz * rz < rc2:
-                            if cnt < cap:
-                                nbr[base + cnt] = j
-                            cnt += 1
-        counts[i] = cnt
+                        # boundary particles list fluid neighbours only
+                        ok = ((rx * rx + ry * ry + rz * rz < rc2) & (j != i)
+                              & ((not bnd) | (kind[j] == FLUID)))
+                        nbr[base + min(cnt, last)] = j
+                        cnt += 1 if ok else 0
+        counts[i] = cnt + 1 if cnt == cap else cnt
     return counts
 
 
