@@ -289,7 +289,7 @@ class Model:
         cd = self.case.numerics.collision_distance
         if cd > 0.0:
             nl = self.nlist
-            stepping.collisions(x, u, P.rho, P.kind, nl.close_start, nl.close_nbr, self.dim,
+            stepping.collisions(x, u, P.rho, nl.close_start, nl.close_nbr, self.dim,
                                 g.box, g.periodic, cd * self.l0,
                                 self.case.numerics.collision_restitution, self.us)
             stepping.apply_velocity_change(x, u, self.us, dt)

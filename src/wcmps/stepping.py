@@ -302,11 +302,12 @@ def time_step(l0, c0, u_max, rho_min, eta_max, dim, cfl, visc_number, dt_max=Non
 
 
 @njit(**FAST)
-def collisions(x, u, rho, kind, start, nbr, dim, box, periodic, dist, restitution, du):
+def collisions(x, u, rho, start, nbr, dim, box, periodic, dist, restitution, du):
     """Collision model: fluid pairs closer than ``dist`` that approach exchange normal
     momentum with restitution e; each particle gathers its own share,
     Δu_i = (1 + e) m_j/(m_i + m_j) (u_n), with masses ρ V0, so the exchange is symmetric and
-    momentum is conserved between phases of different density too."""
+    momentum is conserved between phases of different density too. ``start``/``nbr`` list
+    fluid–fluid pairs only: the neighbour list's close sub-list (``NeighborList.close``)."""
     m = x.shape[0]
     d2c = dist * dist
     e1 = 1.0 + restitution
@@ -314,12 +315,8 @@ def collisions(x, u, rho, kind, start, nbr, dim, box, periodic, dist, restitutio
     for i in prange(m):
         for d in range(dim):
             du[i, d] = 0.0
-        if kind[i] != FLUID:
-            continue
         for k in range(start[i], start[i + 1]):
             j = nbr[k]
-            if kind[j] != FLUID:
-                continue
             rx, ry, rz = pair_vector(x, i, j, dim, box, periodic)
             r2 = rx * rx + ry * ry + rz * rz
             if r2 >= d2c or r2 <= 0.0:
