@@ -158,7 +158,7 @@ class Model:
             nl = NeighborList(make_grid(self.case.domain.min, self.case.domain.max,
                                         self.case.domain.periodic, cut), cut, 0.0)
             nl.build(xs, role)
-            counts = np.diff(nl.start)
+            counts = np.diff(nl.start).astype(np.int64)
             rows = np.repeat(np.arange(len(xs)), counts)
             nb = nl.nbr[: nl.start[-1]].astype(np.int64)
             d = xs[nb] - xs[rows]
