@@ -100,7 +100,7 @@ def test_column_bed_pressure_does_not_jump_when_top_particles_swap_rank():
         P.x[top[k], 1] += 1e-9  # particle k is the highest
         P.p_s[:] = p_tilde
         P.p_s[top] += [40.0, -40.0]  # different p̃ (as at a side wall)
-        m.effective_pressure.compute(P, m.sediment_rows)
+        m.effective_pressure.compute(P, m.fluid_rows, m.sediment_rows)
         results.append(P.p_s[below].copy())
     np.testing.assert_allclose(results[0], results[1], atol=1e-4)
 

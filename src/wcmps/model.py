@@ -236,21 +236,22 @@ class Model:
                 self._refresh_boundary_rows()
 
     # -- time step ----------------------------------------------------------------------
-    def eta_max(self) -> float:
-        """Largest viscosity in the viscous term, the artificial share included (§15)."""
+    def _extremes(self) -> tuple[float, float, float]:
+        """max |u| and min ρ over the moving (fluid) particles, and the largest viscosity
+        in the viscous term, the artificial share included (§15): walls and dummies carry
+        the water density but are not integrated."""
         P = self.particles
-        return (float(P.eta.max()) if P.n else 0.0) + self.water.density * self.nu_art
+        u_max, rho_min, eta_max = stepping.extremes(P.u, P.rho, P.eta, P.kind)
+        return u_max, rho_min, eta_max + self.water.density * self.nu_art
+
+    def eta_max(self) -> float:
+        return self._extremes()[2]
 
     def next_dt(self) -> tuple[float, str]:
-        P = self.particles
-        u_max = stepping.max_speed(P.u, P.kind)
-        self.u_max = u_max
+        self.u_max, rho_min, eta_max = self._extremes()
         t = self.case.time
-        # ρ_min over moving particles: walls and dummies carry the water density but are
-        # not integrated (§15).
-        rho_min = float(P.rho[P.kind == FLUID].min())
-        return stepping.time_step(self.l0, self.case.physics.c0, u_max, rho_min,
-                                  self.eta_max(), self.dim, t.cfl, t.visc_number, t.dt_max)
+        return stepping.time_step(self.l0, self.case.physics.c0, self.u_max, rho_min,
+                                  eta_max, self.dim, t.cfl, t.visc_number, t.dt_max)
 
     def step(self, timers: dict | None = None) -> StepInfo:
         """One predictor–corrector step (method.md §6); ``timers`` collects stage times."""
@@ -329,7 +330,7 @@ class Model:
         if water_too:  # otherwise the water's η is the constant set at start
             self.rheology.effective_viscosity(P.e_mag, P.kind, P.phase, P.eta)
         if self.mu_i is not None:
-            wet = self.effective_pressure.compute(P, self.sediment_rows)
+            wet = self.effective_pressure.compute(P, self.fluid_rows, self.sediment_rows)
             self.mu_i.effective_viscosity(P, wet, self.sediment_rows)
         if self.sps is not None:
             self.sps.add(P)

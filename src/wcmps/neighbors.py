@@ -370,15 +370,14 @@ class ParticlesOutside(RuntimeError):
 
 @njit(parallel=True, cache=True)
 def _max_displacement(x, x0, box, periodic, dim):
-    n = x.shape[0]
-    m = np.zeros(n)
-    for i in prange(n):
+    m = 0.0
+    for i in prange(x.shape[0]):
         s = 0.0
         for d in range(dim):
             r = min_image(x[i, d] - x0[i, d], box[d], periodic[d])
             s += r * r
-        m[i] = s
-    return math.sqrt(m.max()) if n else 0.0
+        m = max(m, s)
+    return math.sqrt(m)
 
 
 def brute_force_pairs(x: np.ndarray, cutoff: float, box=None, periodic=None) -> set[tuple[int, int]]:

@@ -261,17 +261,24 @@ def corrector(x, xs, us, u, pk, rho, kind, start, nbr, re, n0, dim, box, periodi
 
 
 @njit(parallel=True, cache=True)
-def max_speed(u, kind):
-    """max |u| over fluid particles; NaN if any velocity is NaN."""
+def extremes(u, rho, eta, kind):
+    """(max |u| and min ρ over the fluid particles, max η over all) for Δt (§15), in one
+    pass; max |u| is NaN if a fluid velocity is not finite (a blow-up)."""
     n = u.shape[0]
-    s = np.zeros(n)
+    v_max = 0.0
+    v_sum = 0.0
+    rho_min = np.inf
+    eta_max = 0.0
     for i in prange(n):
+        eta_max = max(eta_max, eta[i])
         if kind[i] == FLUID:
             v = 0.0
             for d in range(u.shape[1]):
                 v += u[i, d] * u[i, d]
-            s[i] = v
-    return math.sqrt(s.max()) if n else 0.0
+            v_max = max(v_max, v)
+            v_sum += v
+            rho_min = min(rho_min, rho[i])
+    return (math.sqrt(v_max) if math.isfinite(v_sum) else math.nan), rho_min, eta_max
 
 
 @njit(parallel=True, cache=True)

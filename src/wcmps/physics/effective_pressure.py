@@ -1,6 +1,6 @@
 """Effective (inter-granular) pressure p_s for the rheology (method.md §8).
 
-A component with one method, ``compute(model)``, that fills ``particles.p_s`` for sediment
+A component with one method, ``compute(particles, fluid, sediment)``, that fills ``particles.p_s`` for sediment
 particles (from the smoothed pressure p̃ already stored there) and returns, per particle,
 whether its column holds water (immersed grains, §9.2) or not (dry grains). The column
 method of §8.2–8.3 is the first implementation; a better estimate (an iterated
@@ -8,7 +8,7 @@ effective-stress field, say) replaces it by registering another class under its 
 
 Bed surface [C]: the top of the highest sediment particle with C > 0.5 of a column lies half
 a spacing above its centre (a particle stands for a cell l0 wide, as in the geometry fills);
-p_bed is the p̃ of the column's top layer (``column_surfaces``) extrapolated hydrostatically
+p_bed is the p̃ of the column's top layer (``_bed_pressure``) extrapolated hydrostatically
 to there with ρ_sat, so that p_s at depth d below the surface is (ρ_sat − ρ_w) g d rather
 than that of d − l0/2. The water surface is likewise
 half a spacing above the highest water particle.
@@ -24,43 +24,68 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import get_num_threads, njit, prange
 
-FLUID = 0
-WATER = 0
 SEDIMENT = 1
 MODES = {"column_buoyant": 0, "total_minus_hydrostatic": 1, "total": 2, "column_overburden": 3}
 
 
-@njit(cache=True)
-def column_surfaces(x, kind, phase, conc, p_smooth, col, ncol, vert, l0, rho_sat, g):
-    """Per column: the highest sediment particle with C > 0.5 (elevation z_b), the pressure
-    at that elevation, and the highest water particle (§8.2). Sequential: O(N), a small
-    share of the step.
+@njit(parallel=True, cache=True)
+def column_index(x, lo, width, shape, dim, out):
+    """The column of every particle (§8.2): cells ``width`` wide along the horizontal axes,
+    numbered in C order, the outermost stretched to the domain's edge."""
+    for i in prange(x.shape[0]):
+        c = 0
+        for d in range(dim - 1):
+            k = int(math.floor((x[i, d] - lo[d]) / width))
+            c = c * shape[d] + min(max(k, 0), shape[d] - 1)
+        out[i] = c
 
-    The pressure at z_b [C] is a weighted mean of p̃_k + ρ_sat g (z_k − z_b) over the column's
-    sediment with C > 0.5, weights max(0, 1 − (z_b − z_k)/l0): the top layer. Taking the
-    single highest particle's p̃ makes p_bed jump whenever two particles of nearly equal
-    height swap rank, which shifts p_s of the whole column (by ~50 Pa at a side wall, where
-    the p̃ of neighbouring particles differ); the weighted mean is continuous in the
-    positions."""
-    bed_z = np.full(ncol, -np.inf)
-    water_z = np.full(ncol, -np.inf)
-    n = x.shape[0]
-    for i in range(n):
-        if kind[i] != FLUID:
-            continue
-        c = col[i]
-        z = x[i, vert]
-        if phase[i] == SEDIMENT:
-            if conc[i] > 0.5 and z > bed_z[c]:
-                bed_z[c] = z
-        elif z > water_z[c]:
-            water_z[c] = z
+
+@njit(parallel=True, cache=True)
+def _column_tops(rows, x, phase, conc, col, ncol, vert, nt):
+    """Per column the elevation of the highest sediment particle with C > 0.5 and of the
+    highest water particle among the fluid ``rows``. Each of ``nt`` blocks of rows (one per
+    thread) keeps its own maxima, merged at the end (a maximum does not depend on the
+    order)."""
+    bz = np.full((nt, ncol), -np.inf)
+    wz = np.full((nt, ncol), -np.inf)
+    n = rows.shape[0]
+    for t in prange(nt):
+        for k in range(t * n // nt, (t + 1) * n // nt):
+            i = rows[k]
+            c = col[i]
+            z = x[i, vert]
+            if phase[i] == SEDIMENT:
+                if conc[i] > 0.5 and z > bz[t, c]:
+                    bz[t, c] = z
+            elif z > wz[t, c]:
+                wz[t, c] = z
+    bed_z = np.empty(ncol)
+    water_z = np.empty(ncol)
+    for c in prange(ncol):
+        b = w = -np.inf
+        for t in range(nt):
+            b = max(b, bz[t, c])
+            w = max(w, wz[t, c])
+        bed_z[c] = b
+        water_z[c] = w
+    return bed_z, water_z
+
+
+@njit(cache=True)
+def _bed_pressure(sediment, x, conc, p_smooth, col, ncol, vert, bed_z, l0, rho_sat, g):
+    """p at each column's bed surface z_b [C]: the weighted mean of p̃_k + ρ_sat g (z_k − z_b)
+    over the column's sediment with C > 0.5, weights max(0, 1 − (z_b − z_k)/l0): the top
+    layer. Taking the single highest particle's p̃ makes p_bed jump whenever two particles
+    of nearly equal height swap rank, which shifts p_s of the whole column (by ~50 Pa at a
+    side wall, where the p̃ of neighbouring particles differ); the weighted mean is
+    continuous in the positions. Sequential, so that the sums keep the rows' order."""
     sw = np.zeros(ncol)
     sp = np.zeros(ncol)
-    for i in range(n):
-        if kind[i] != FLUID or phase[i] != SEDIMENT or conc[i] <= 0.5:
+    for k in range(sediment.shape[0]):
+        i = sediment[k]
+        if conc[i] <= 0.5:
             continue
         c = col[i]
         d = bed_z[c] - x[i, vert]
@@ -72,7 +97,7 @@ def column_surfaces(x, kind, phase, conc, p_smooth, col, ncol, vert, l0, rho_sat
     for c in range(ncol):
         if sw[c] > 0.0:
             bed_p[c] = sp[c] / sw[c]
-    return bed_z, bed_p, water_z
+    return bed_p
 
 
 @njit(parallel=True, cache=True)
@@ -117,20 +142,22 @@ class ColumnEffectivePressure:
         self.l0 = l0
 
     def columns(self, x: np.ndarray) -> np.ndarray:
-        k = np.floor((x[:, : self.dim - 1] - self.lo) / self.width).astype(np.int64)
-        k = np.clip(k, 0, self.shape - 1)
-        return np.ravel_multi_index(tuple(k.T), tuple(self.shape)) if self.dim == 3 else k[:, 0]
+        col = np.empty(x.shape[0], np.int64)
+        column_index(x, self.lo, self.width, self.shape, self.dim, col)
+        return col
 
-    def compute(self, P, rows: np.ndarray) -> np.ndarray:
-        """Fill P.p_s (holding p̃ on entry) for the sediment particles ``rows``; return the
-        wet flag per particle."""
+    def compute(self, P, fluid: np.ndarray, sediment: np.ndarray) -> np.ndarray:
+        """Fill P.p_s (holding p̃ on entry) for the sediment particles ``sediment``, with the
+        bed and water surfaces from the ``fluid`` rows (§8.2); return the wet flag per
+        particle."""
         vert = self.dim - 1
         col = self.columns(P.x)
-        bed_z, bed_p, water_z = column_surfaces(P.x, P.kind, P.phase, P.conc, P.p_s, col,
-                                                self.ncol, vert, self.l0, self.rho_sat,
-                                                self.g)
+        bed_z, water_z = _column_tops(fluid, P.x, P.phase, P.conc, col, self.ncol, vert,
+                                       get_num_threads())
+        bed_p = _bed_pressure(sediment, P.x, P.conc, P.p_s, col, self.ncol, vert, bed_z,
+                              self.l0, self.rho_sat, self.g)
         wet = np.zeros(P.n, np.bool_)
-        column_pressure(rows, P.x, P.conc, col, vert, bed_z, bed_p, water_z,
+        column_pressure(sediment, P.x, P.conc, col, vert, bed_z, bed_p, water_z,
                         self.mode, self.rho_sat, self.rho_w, self.g, 0.5 * self.l0, self.floor,
                         P.p_s, wet)
         return wet
