@@ -31,6 +31,8 @@ def test_neighbor_list_equals_brute_force(n, dim, periodic, seed, cutoff, reach,
         nl.build(x, np.zeros(n, np.uint8), cell_start)
         got = {(i, int(j)) for i in range(n) for j in nl.pairs_of(i)}
         assert got == brute_force_pairs(x, cutoff, hi - lo, periodic)
+        # unsigned row starts: the sweeps then load a row as one vector (_padded_to_csr)
+        assert nl.start.dtype == np.uint64
         x = np.clip(x + 0.02 * rng.standard_normal(x.shape), lo, hi * 0.999999)
         for d, per in enumerate(periodic):
             if per:
