@@ -1,10 +1,11 @@
 """Effective (inter-granular) pressure p_s for the rheology (method.md §8).
 
-A component with one method, ``compute(particles, fluid, sediment)``, that fills ``particles.p_s`` for sediment
-particles (from the smoothed pressure p̃ already stored there) and returns, per particle,
-whether its column holds water (immersed grains, §9.2) or not (dry grains). The column
-method of §8.2–8.3 is the first implementation; a better estimate (an iterated
-effective-stress field, say) replaces it by registering another class under its option name.
+A component with one method, ``compute(particles, fluid, sediment)``, that fills
+``particles.p_s`` for the sediment particles (from the smoothed pressure p̃ already stored
+there) and returns, per particle, whether its column holds water (immersed grains, §9.2) or
+not (dry grains). The column method of §8.2–8.3 is the first implementation; a better
+estimate (an iterated effective-stress field, say) replaces it by registering another class
+under its option name.
 
 Bed surface [C]: the top of the highest sediment particle with C > 0.5 of a column lies half
 a spacing above its centre (a particle stands for a cell l0 wide, as in the geometry fills);
