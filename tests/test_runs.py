@@ -122,3 +122,19 @@ def test_bench_harness_reports_both_cases():
         assert abs(c["particles"] - 2000) < 800
     shares = [c["stage_shares"] for c in r["cases"] if "stage_shares" in c]
     assert len(shares) == 2 and all("strain rate and viscosity" in s for s in shares)
+
+
+def test_time_step_extremes_see_the_moving_particles_and_flag_non_finite_speeds():
+    """max |u| and min ρ over the fluid (walls are not integrated), max η over all (§15);
+    a non-finite fluid velocity gives a NaN speed, which stops the run as a blow-up."""
+    from wcmps.particles import FLUID, WALL
+    from wcmps.stepping import extremes
+
+    u = np.array([[3.0, 4.0], [10.0, 0.0], [0.0, 1.0]])
+    kind = np.array([FLUID, WALL, FLUID], np.uint8)
+    rho = np.array([1000.0, 1.0, 990.0])
+    eta = np.array([1e-3, 5.0, 2e-3])
+    assert extremes(u, rho, eta, kind) == (5.0, 990.0, 5.0)
+    for bad in (np.nan, np.inf):
+        u[2, 0] = bad
+        assert np.isnan(extremes(u, rho, eta, kind)[0])
