@@ -173,9 +173,13 @@ def predictor(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam, dim, box, perio
         _predictor_rows(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam,
                         3, box, periodic, False, g, dt, alpha, wall_visc, nu_art, xs, us,
                         conservative, m1)
+    elif dim == 2:
+        _predictor_rows(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam,
+                        2, box, periodic, True, g, dt, alpha, wall_visc, nu_art, xs, us,
+                        conservative, m1)
     else:
         _predictor_rows(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam,
-                        dim, box, periodic, True, g, dt, alpha, wall_visc, nu_art, xs, us,
+                        3, box, periodic, True, g, dt, alpha, wall_visc, nu_art, xs, us,
                         conservative, m1)
 
 
@@ -212,9 +216,12 @@ def density_and_pressure(xs, rho0, kind, start, nbr, re, n0, n0_eos, beta, c0, p
     elif not wrap:
         _density_rows(xs, rho0, kind, start, nbr, re, n0, n0_eos, beta, c0, p_min, p_max,
                       3, box, periodic, False, n_const, n, p, wall_eos)
+    elif dim == 2:
+        _density_rows(xs, rho0, kind, start, nbr, re, n0, n0_eos, beta, c0, p_min, p_max,
+                      2, box, periodic, True, n_const, n, p, wall_eos)
     else:
         _density_rows(xs, rho0, kind, start, nbr, re, n0, n0_eos, beta, c0, p_min, p_max,
-                      dim, box, periodic, True, n_const, n, p, wall_eos)
+                      3, box, periodic, True, n_const, n, p, wall_eos)
 
 
 @njit(inline="always", cache=True)
@@ -255,9 +262,12 @@ def corrector(x, xs, us, u, pk, rho, kind, start, nbr, re, n0, dim, box, periodi
     elif not wrap:
         _corrector_rows(x, xs, us, u, pk, rho, kind, start, nbr, re, n0,
                         3, box, periodic, False, dt, alpha, conservative, m1)
+    elif dim == 2:
+        _corrector_rows(x, xs, us, u, pk, rho, kind, start, nbr, re, n0,
+                        2, box, periodic, True, dt, alpha, conservative, m1)
     else:
         _corrector_rows(x, xs, us, u, pk, rho, kind, start, nbr, re, n0,
-                        dim, box, periodic, True, dt, alpha, conservative, m1)
+                        3, box, periodic, True, dt, alpha, conservative, m1)
 
 
 @njit(parallel=True, cache=True)

@@ -77,6 +77,9 @@ def material_state(rows, x, u, p, kind, phase, start, nbr, re, n0, dim, box, per
     elif not wrap:
         _material_rows(rows, x, u, p, kind, phase, start, nbr, re, n0, 3, box, periodic, False,
                        mirror, deviatoric, rho_sat, rho_w, e_mag, conc, p_smooth, rho)
+    elif dim == 2:
+        _material_rows(rows, x, u, p, kind, phase, start, nbr, re, n0, 2, box, periodic, True,
+                       mirror, deviatoric, rho_sat, rho_w, e_mag, conc, p_smooth, rho)
     else:
-        _material_rows(rows, x, u, p, kind, phase, start, nbr, re, n0, dim, box, periodic, True,
+        _material_rows(rows, x, u, p, kind, phase, start, nbr, re, n0, 3, box, periodic, True,
                        mirror, deviatoric, rho_sat, rho_w, e_mag, conc, p_smooth, rho)
