@@ -19,7 +19,8 @@ for l0, L in ((0.05, 0.8), (0.025, 0.4)):
           "output.checkpoint_interval=10.0"]
     sim = simulate(cases_dir() / "poiseuille_bingham.toml", out, ov)
     m = _poiseuille_bingham(sim, out, True)
-    res[l0] = {k: {kk: v[kk] for kk in ("value", "simulated", "exact")} for k, v in m.items()}
+    res[l0] = {k: {kk: v[kk] for kk in ("value", "simulated", "exact")} if isinstance(v, dict)
+               else v for k, v in m.items()}
     res[l0] |= {"steps": sim.model.steps, "wall_time_s": sim.stats["wall_time_s"]}
     print(l0, json.dumps(res[l0]), flush=True)
 Path("runs/bingham_convergence.json").write_text(json.dumps(res, indent=1) + "\n")

@@ -138,3 +138,23 @@ def test_time_step_extremes_see_the_moving_particles_and_flag_non_finite_speeds(
     for bad in (np.nan, np.inf):
         u[2, 0] = bad
         assert np.isnan(extremes(u, rho, eta, kind)[0])
+
+
+def test_bingham_validation_starts_from_the_analytic_profile():
+    from wcmps.case.loader import load_case
+    from wcmps.errors import WcmpsError
+    from wcmps.model import Model
+    from wcmps.particles import FLUID
+    from wcmps.validation.registry import _bingham_setup, bingham_velocity, cases_dir
+
+    case = load_case(cases_dir() / "poiseuille_bingham.toml",
+                     _bingham_setup(("particles.l0=0.05", "time.end=0.2")))
+    assert case.particles.l0 == 0.05 and case.time.end == 0.2 and len(case.fluid) == 20
+    P = Model(case).particles
+    f = P.kind == FLUID
+    assert f.sum() == 20 * 16  # 20 rows, periodic length 16 l0
+    d = 0.5 - np.abs(P.x[f, 1])
+    assert np.allclose(P.u[f, 0], bingham_velocity(d, G=1.0, h=0.5, tau=0.2, mu=1.0), atol=1e-9)
+    assert np.all(P.u[f, 1] == 0.0) and P.u[f, 0].max() == pytest.approx(0.045, abs=1e-9)
+    with pytest.raises(WcmpsError, match="whole rows"):
+        _bingham_setup(("particles.l0=0.03",))

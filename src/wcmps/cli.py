@@ -116,6 +116,7 @@ def cmd_info(a) -> int:
 def cmd_validate(a) -> int:
     from .validation import registry
 
+    _setup_logging(None, a.quiet)  # each case's log and its progress go to stderr
     if a.all:
         root = Path(a.output or "validation")
         _threads(a.threads)
@@ -242,6 +243,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--threads", type=int)
     v.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
                    help="change the shipped case (e.g. particles.l0=0.025); recorded in metrics.json")
+    v.add_argument("-q", "--quiet", action="store_true", help="no log or progress on stderr")
     v.set_defaults(func=cmd_validate)
     pr = sub.add_parser("profiles", help="free-surface and bed profiles of a run at given times")
     pr.add_argument("output")
