@@ -113,3 +113,37 @@ def test_close_sublist_is_the_fluid_pairs_within_close_plus_skin(n, periodic, cl
         row = list(nl.close_nbr[nl.close_start[i]: nl.close_start[i + 1]])
         full = [int(j) for j in nl.pairs_of(i) if int(j) in row]
         assert row == full
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(2, 200), st.sampled_from([2, 3]), st.lists(st.booleans(), min_size=3, max_size=3),
+       st.integers(0, 2**31 - 1))
+def test_sweeps_sum_over_the_nearest_periodic_image(n, dim, periodic, seed):
+    """The number-density sweep (one of the copies compiled per dimension and periodicity)
+    equals Σ W(r) over the minimum-image pairs computed densely, with the particles at
+    and a little beyond the box ends, as predicted positions are."""
+    from wcmps.kernel import weight_np
+    from wcmps.particles import FLUID
+    from wcmps.stepping import density_and_pressure
+
+    rng = np.random.default_rng(seed)
+    re, skin = 0.2, 0.05  # the moves below stay within skin / 2
+    lo, hi = np.zeros(dim), np.array([1.0, 1.3, 0.9][:dim])
+    periodic = np.array(periodic[:dim])
+    x = lo + rng.random((n, dim)) * (hi - lo) * 0.999999
+    nl = NeighborList(make_grid(lo, hi, periodic, re + skin), re, skin)
+    order, cell_start = nl.sort_order(x)
+    x = x[order]
+    nl.build(x, np.full(n, FLUID, np.uint8), cell_start)
+    xs = x + rng.uniform(-0.01, 0.01, x.shape)  # x*: not wrapped back yet
+    g = nl.grid
+    nd, p = np.zeros(n), np.zeros(n)
+    density_and_pressure(xs, np.ones(n), np.full(n, FLUID, np.uint8), nl.start, nl.nbr, re, 1.0,
+                         1.0, 0.0, 1.0, 0.0, 1e30, dim, g.box, g.periodic, np.zeros(n), nd, p,
+                         False)
+    d = xs[None, :, :] - xs[:, None, :]
+    for k in np.nonzero(periodic)[0]:
+        d[..., k] -= (hi - lo)[k] * np.round(d[..., k] / (hi - lo)[k])
+    r = np.sqrt((d**2).sum(-1))
+    np.fill_diagonal(r, re)
+    assert np.allclose(nd, weight_np(r, re).sum(1), rtol=0, atol=1e-12)
