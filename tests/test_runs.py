@@ -147,8 +147,8 @@ def test_bingham_validation_starts_from_the_analytic_profile():
     from wcmps.particles import FLUID
     from wcmps.validation.registry import _bingham_setup, bingham_velocity, cases_dir
 
-    case = load_case(cases_dir() / "poiseuille_bingham.toml",
-                     _bingham_setup(("particles.l0=0.05", "time.end=0.2")))
+    user = ("particles.l0=0.05", "time.end=0.2")  # applied after the setup, as `run` does
+    case = load_case(cases_dir() / "poiseuille_bingham.toml", _bingham_setup(user) + list(user))
     assert case.particles.l0 == 0.05 and case.time.end == 0.2 and len(case.fluid) == 20
     P = Model(case).particles
     f = P.kind == FLUID

@@ -72,7 +72,7 @@ def make_grid(lo, hi, periodic, cutoff: float, reach: int = 2) -> Grid:
 def min_image(r: float, length: float, periodic: bool) -> float:
     """The nearest periodic image of a separation r along one direction. A rounding
     rather than two tests against ±length/2: the sweeps of periodic cases then
-    vectorize like the others (three times faster on the Bingham channel)."""
+    vectorize like the others (a Bingham channel step twice as fast)."""
     if periodic:
         return r - length * np.rint(r / length)
     return r

@@ -13,7 +13,7 @@ import numpy as np
 
 from ..analysis.metrics import grade, interpolate_series, nrmse
 from ..analysis.plots import overlay, snapshot
-from ..case.loader import load_case
+from ..case.loader import load_case, parse_override
 from ..errors import WcmpsError
 from ..model import Model
 from ..output.atomic import atomic_write_text
@@ -191,25 +191,19 @@ def bingham_warm_start(across: int, end: float) -> list[str]:
 
 
 def _bingham_setup(overrides: tuple[str, ...]) -> list[str]:
-    """The validation's warm start at 100 across, or at the spacing and end time given
-    with ``--set particles.l0=...`` / ``time.end=...`` (which then are the fill's)."""
-    across, end = BINGHAM_ACROSS, BINGHAM_END
+    """The validation's warm start at 100 across, or at the spacing a ``--set
+    particles.l0=...`` gives (the rows are laid out for it). A ``time.end`` of the user's
+    is applied after these overrides and wins."""
+    across = BINGHAM_ACROSS
     for o in overrides:
-        key, _, value = o.partition("=")
-        if key.strip() == "particles.l0":
-            try:
-                across = round(1.0 / float(value))
-            except (ValueError, ZeroDivisionError, OverflowError):
-                across = 0
-            if across < 4 or abs(across * float(value) - 1.0) > 1e-9:
-                raise WcmpsError(f"poiseuille_bingham: particles.l0 = {value} must divide the "
+        keys, l0 = parse_override(o)
+        if keys == ["particles", "l0"]:
+            ok = isinstance(l0, (int, float)) and l0 > 0 and 1.0 / l0 >= 4
+            across = round(1.0 / l0) if ok else 0
+            if not ok or abs(across * l0 - 1.0) > 1e-9:
+                raise WcmpsError(f"poiseuille_bingham: particles.l0 = {l0} must divide the "
                                  "channel width 1 into whole rows (e.g. 0.0125 for 80 across)")
-        elif key.strip() == "time.end":
-            try:
-                end = float(value)
-            except ValueError:
-                pass  # the case loader reports it, naming the key
-    return bingham_warm_start(across, end)
+    return bingham_warm_start(across, BINGHAM_END)
 
 
 def plug_edge(d: np.ndarray, u: np.ndarray) -> float:
