@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .boundaries.wall_law import WallLaw
 from .boundaries.walls import WallGuard, wall_pressure_extrapolate
 from .case.geometry import build_particles
 from .case.schema import Case
@@ -71,6 +72,18 @@ class Model:
         self.sps = SPS(case.turbulence, pc.l0) if case.turbulence.model == "sps" else None
         self.wall_visc = ph.wall_viscosity if ph.wall_velocity == "no_slip" else 0.0
         self.guard = WallGuard(case.walls, dim, pc.boundary_layers * self.l0)
+        self.wall_law = None
+        if ph.wall_law != "none":
+            ks = ph.wall_roughness
+            if ks is None and self.sediment is not None:
+                ks = 2.5 * self.sediment.diameter
+            if ks is None and ph.wall_law == "rough":
+                raise CaseError(file, "physics.wall_roughness", "expected: the roughness k_s "
+                                "in m for wall_law = 'rough' (no [materials.sediment] diameter "
+                                "to take 2.5 d_s from)")
+            self.wall_law = WallLaw(ph.wall_law, ks or 0.0,
+                                    self.water.viscosity / self.water.density, self.l0,
+                                    self.guard)
         skin = case.numerics.neighbor_skin * self.l0
         try:
             self.grid = make_grid(case.domain.min, case.domain.max, case.domain.periodic,
@@ -274,6 +287,9 @@ class Model:
                            self.lattice.lam, self.dim, g.box, g.periodic, self.g, dt,
                            ph.alpha, self.wall_visc, self.nu_art, self.xs, self.us, cons, m1)
         clock("predictor")
+        if self.wall_law is not None:
+            self.wall_law.apply(self, dt)
+            clock("wall law")
         eos_copy = ph.wall_pressure == "eos_copy"
         stepping.density_and_pressure(self.xs, P.rho0, P.kind, start, nbr, self.re, self.n0,
                                       self.n0_eos, ph.beta, ph.c0, ph.p_min, ph.p_max, self.dim,

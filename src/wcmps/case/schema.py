@@ -197,6 +197,17 @@ class Physics(Model):
         2.0, description="[C] A no-slip wall/dummy neighbour contributes η_ij = value · η_i to "
         "the viscous term (§4.3: 2, an infinitely viscous wall); free slip uses 0."
     )
+    wall_law: Literal["none", "smooth", "rough"] = Field(
+        "none",
+        description="[C] Log-law wall shear stress ρ u_*² on water particles within l0 of a wall, "
+        "in place of their wall viscous terms (§13.5): rough u_t/u_* = ln(30 y/k_s)/κ, smooth "
+        "u_t/u_* = ln(9.8 y u_*/ν)/κ (viscous sublayer below y+ ≈ 11.5); none = the viscous "
+        "wall of §4.3. For walls whose boundary layer is thinner than l0.",
+    )
+    wall_roughness: PositiveFloat | None = Field(
+        None, description="Roughness k_s (m) of the rough wall law (§13.5); default 2.5 d_s of "
+        "[materials.sediment]."
+    )
     strain_rate: Literal["full", "deviatoric"] = Field(
         "full", description="[C] |E| from E, or from its deviatoric part to suppress "
         "compressibility noise in static zones (§7)."
