@@ -158,3 +158,18 @@ def test_bingham_validation_starts_from_the_analytic_profile():
     assert np.all(P.u[f, 1] == 0.0) and P.u[f, 0].max() == pytest.approx(0.045, abs=1e-9)
     with pytest.raises(WcmpsError, match="whole rows"):
         _bingham_setup(("particles.l0=0.03",))
+
+
+def test_front_delay_recovers_a_known_delay():
+    """The K&O report's best constant delay: a reference that is the simulated front 0.2
+    later in T gives back 0.2 and an NRMSE of zero."""
+    from wcmps.validation.registry import _best_delay
+
+    T = np.linspace(0.0, 4.0, 801)
+    Z = 1.0 + 0.3 * T**1.5
+    ref_T = np.linspace(0.4, 3.0, 8)
+    ref = np.c_[ref_T, 1.0 + 0.3 * (ref_T - 0.2) ** 1.5]
+    d = _best_delay(ref, T, Z, L=0.146)
+    assert d["delay_T"] == pytest.approx(0.2)
+    assert d["nrmse"] < 1e-4
+    assert d["value"] == pytest.approx(0.2 / np.sqrt(2 * 9.81 / 0.146))
