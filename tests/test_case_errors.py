@@ -13,6 +13,7 @@ GOOD = (CASES / "koshizuka_oka.toml").read_text()
     (lambda s: s.replace("l0 = 0.0073", 'l0 = "fine"'), "key 'particles.l0'"),
     (lambda s: s.replace("l0 = 0.0073", "l0 = -0.01"), "key 'particles.l0': expected: input should be greater than 0"),
     (lambda s: s.replace("max = [0.146, 0.292]", "max = [0.146, 2.0]"), "key 'fluid[0]': expected particles inside the domain"),
+    (lambda s: s.replace("c0 = 35.0", 'c0 = 35.0\nwall_law = "rough"'), "key 'physics.wall_roughness': expected: the roughness k_s"),
 ])
 def test_bad_case_is_one_clear_line(tmp_path, capsys, edit, needle):
     bad = tmp_path / "bad.toml"

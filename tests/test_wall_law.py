@@ -90,3 +90,38 @@ def test_viscous_wall_loses_far_less():
     lost, dt, _, m = _first_step("none")
     s = friction_velocity(1.0, m.l0 / 2, NU, False, 0.0)
     assert lost < 0.05 * 2 * 1000.0 * s * s * 0.8 * dt
+
+
+def _surface(p, tanks=(), open_top=(), boxes=(), segs=()):
+    from wcmps.boundaries.wall_law import nearest_surface
+
+    def corners(bs):
+        a = np.zeros((len(bs), 2, 3))
+        for k, (lo, hi) in enumerate(bs):
+            a[k, 0, :2], a[k, 1, :2] = lo, hi
+        return a
+
+    x = np.zeros((1, 3))
+    x[0, :2] = p
+    return nearest_surface(x, 0, 2, corners(tanks), np.array(open_top, dtype=np.bool_),
+                           corners(boxes), np.array(segs, float).reshape(-1, 5))
+
+
+@pytest.mark.parametrize("p,walls,expected", [
+    ((0.3, 0.1), dict(tanks=[((0, 0), (1, 1))], open_top=[False]), (0.1, 0, 1)),
+    ((0.5, 0.97), dict(tanks=[((0, 0), (1, 1))], open_top=[False]), (0.03, 0, -1)),
+    ((0.5, 0.97), dict(tanks=[((0, 0), (1, 1))], open_top=[True]), (0.5, 1, 0)),
+    ((0.3, 0.1), dict(boxes=[((0, 0), (0.2, 0.2))]), (0.1, 1, 0)),
+    ((0.3, 0.3), dict(boxes=[((0, 0), (0.2, 0.2))]), (0.1 * 2**0.5, 2**-0.5, 2**-0.5)),
+    ((0.5, 0.2), dict(segs=[(0, 0, 1, 0, 1.0)]), (0.2, 0, 1)),      # solid on the right: below
+    ((0.5, -0.2), dict(segs=[(0, 0, 1, 0, -1.0)]), (0.2, 0, -1)),   # solid on the left: above
+    ((1.3, 0.4), dict(segs=[(0, 0, 1, 0, 1.0)]), (0.5, 0.6, 0.8)),  # beyond the end
+])
+def test_nearest_wall_surface_and_its_normal_into_the_fluid(p, walls, expected):
+    d, nx, ny, nz = _surface(p, **walls)
+    assert (d, nx, ny, nz) == pytest.approx((*expected, 0.0))
+
+
+def test_no_surface_from_the_solid_side():
+    assert _surface((0.5, -0.2), segs=[(0, 0, 1, 0, 1.0)])[0] == np.inf
+    assert _surface((1.5, 0.5), tanks=[((0, 0), (1, 1))], open_top=[False])[0] == np.inf
