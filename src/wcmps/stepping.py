@@ -35,7 +35,7 @@ from numba.extending import intrinsic
 
 from .kernel import support, weight, weight_slope_over_r
 from .neighbors import any_periodic, pair_vector
-from .operators import harmonic_mean
+from .operators import harmonic_mean_and_quotient
 from .particles import FLUID, WALL
 from .physics.eos import particle_pressure
 
@@ -90,6 +90,15 @@ def _pair_factor(conservative, w, r, r2, re):
 
 
 @njit(inline="always", cache=True)
+def _pair_factor_parts(conservative, w, r, r2, re):
+    """_pair_factor as (numerator, denominator), for a loop that divides once per pair."""
+    if conservative:
+        q = max(1.0 - r / re, 0.0)
+        return 3.0 * q * q / re, r
+    return w, r2
+
+
+@njit(inline="always", cache=True)
 def _pressure_add(acc, kj, inside, f, rx, ry, rz):
     """Add neighbour j (key kj, pair factor f) to acc = (Σ p_j f r, Σ f r, least key); a pair
     outside the support (``kernel.support``) has f = 0 and leaves the least key alone."""
@@ -133,14 +142,14 @@ def _predictor_rows(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam, dim, box,
             r2, inside = support(rx * rx + ry * ry + rz * rz, re2)
             r = math.sqrt(r2)
             w = weight(r, re)
-            eij = harmonic_mean(eta_i, eta[j]) + eta_art
-            c = (eij if kind[j] == FLUID else eta_wall) * w
+            num, den = _pair_factor_parts(conservative, w, r, r2, re)
+            eij, f = harmonic_mean_and_quotient(eta_i, eta[j], num, den)
+            c = (eij + eta_art if kind[j] == FLUID else eta_wall) * w
             vx += c * (u[j, 0] - u[i, 0])
             vy += c * (u[j, 1] - u[i, 1])
             if dim == 3:
                 vz += c * (u[j, 2] - u[i, 2])
-            acc = _pressure_add(acc, pk[j], inside, _pair_factor(conservative, w, r, r2, re),
-                                rx, ry, rz)
+            acc = _pressure_add(acc, pk[j], inside, f, rx, ry, rz)
         inv = 1.0 / rho[i]
         gpx, gpy, gpz = _pressure_force(acc, conservative, pk, i, (1.0 - alpha) * cg * inv)
         us[i, 0] = u[i, 0] + dt * (g[0] + cv * vx * inv - gpx)
