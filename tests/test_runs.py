@@ -170,6 +170,6 @@ def test_front_delay_recovers_a_known_delay():
     ref_T = np.linspace(0.4, 3.0, 8)
     ref = np.c_[ref_T, 1.0 + 0.3 * (ref_T - 0.2) ** 1.5]
     d = _best_delay(ref, T, Z, L=0.146)
-    assert d["delay_T"] == pytest.approx(0.2)
-    assert d["nrmse"] < 1e-4
-    assert d["value"] == pytest.approx(0.2 / np.sqrt(2 * 9.81 / 0.146))
+    assert d["best_delay_T"] == pytest.approx(0.2)
+    assert d["nrmse_with_best_delay"] < 1e-4
+    assert d["best_delay_s"] == pytest.approx(0.2 / np.sqrt(2 * 9.81 / 0.146))

@@ -442,8 +442,8 @@ def _koshizuka_oka(sim, out: Path, quick: bool) -> dict:
         ref = ref[(ref[:, 0] > 0) & (ref[:, 1] < 4.0)]
         inside, pred = interpolate_series(ref[:, 0], T, Z)
         v = nrmse(ref[inside, 1], pred)
-        metrics[f"front_nrmse_{name}"] = metric(v, 0.10) | {"grade": grade(v)}
-        metrics[f"front_delay_{name}"] = _best_delay(ref, T, Z, L)
+        metrics[f"front_nrmse_{name}"] = (metric(v, 0.10) | {"grade": grade(v)}
+                                          | _best_delay(ref, T, Z, L))
         series.append({"x": ref[:, 0], "y": ref[:, 1], "label": f"K&O 1996 ({name} digitisation)",
                        "style": "o"})
     overlay(out / "front.png", "Collapse of a water column: surge front", "T = t sqrt(2g/L)",
@@ -452,16 +452,16 @@ def _koshizuka_oka(sim, out: Path, quick: bool) -> dict:
 
 
 def _best_delay(ref, T, Z, L) -> dict:
-    """Reported, no tolerance: the constant delay of the simulated front that fits the
-    reference best, and the NRMSE with it. A gate that takes time to clear the column (not
-    modelled) delays a measured front by a constant in the first place."""
+    """Reported beside the NRMSE, no tolerance: the constant delay of the simulated front
+    that fits the reference best, and the NRMSE with it. A gate that takes time to clear the
+    column (not modelled) delays a measured front by a constant in the first place."""
     best = (math.inf, 0.0)
     for d in np.arange(0.0, 0.5001, 0.005):
         inside, pred = interpolate_series(ref[:, 0] - d, T, Z)
         if inside.all():
             best = min(best, (nrmse(ref[:, 1], pred), d))
-    return {"value": best[1] / math.sqrt(2 * 9.81 / L), "unit": "s", "delay_T": best[1],
-            "nrmse": best[0]}
+    return {"best_delay_s": best[1] / math.sqrt(2 * 9.81 / L), "best_delay_T": best[1],
+            "nrmse_with_best_delay": best[0]}
 
 
 def _read_front(path: Path) -> np.ndarray:
