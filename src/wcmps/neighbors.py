@@ -93,14 +93,6 @@ def pair_vector(x, i, j, dim, box, periodic, wrap=True):
     return rx, ry, rz
 
 
-@njit(inline="always", cache=True)
-def any_periodic(periodic, dim):
-    for d in range(dim):
-        if periodic[d]:
-            return True
-    return False
-
-
 @njit(parallel=True, cache=True)
 def _cell_coords(x, lo, cell, nc, box, periodic, dim, coords):
     """Integer cell coordinates; returns the number of particles outside the grid."""

@@ -16,8 +16,8 @@ pairwise antisymmetric (momentum is conserved) and, without viscosity, energy co
 m1 = Σ −W'(r) r on the lattice makes it exact for a linear p there. It is accumulated in the
 same sums, with P_j for p_j, −W'/r for W/r² and −P_i for p̂_i.
 
-The sweeps are compiled once per dimension and periodicity, each copy with them constant:
-the compiler then drops the branches on them. The neighbour loops have no other branch
+The sweeps are compiled once per dimension and periodicity, each copy with them constant
+(``specialize.by_geometry``): the compiler then drops the branches on them. The neighbour loops have no other branch
 either (pairs outside the support add zeros, ``kernel.support``; the rest are selects), so
 the compiler vectorizes them all. A branch per pair on the support cost little while the
 particles sat on their lattice and a third of the predictor's time once the flow had
@@ -34,10 +34,11 @@ from numba import njit, prange, types
 from numba.extending import intrinsic
 
 from .kernel import support, weight, weight_slope_over_r
-from .neighbors import any_periodic, pair_vector
+from .neighbors import pair_vector
 from .operators import harmonic_mean_and_quotient
 from .particles import FLUID, WALL
 from .physics.eos import particle_pressure
+from .specialize import by_geometry
 
 FAST = dict(parallel=True, fastmath=True, cache=True)
 
@@ -161,10 +162,16 @@ def _predictor_rows(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam, dim, box,
             xs[i, 2] = x[i, 2] + dt * us[i, 2]
 
 
-@njit(**FAST)
-def predictor(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam, dim, box, periodic, g, dt,
-              alpha, wall_visc, nu_art, xs, us, conservative, m1):
-    """u* = u + Δt [g + viscous − (1−α)∇p/ρ],  x* = x + Δt u*  (§6 step 3, §4.3).
+def _predictor(D, WRAP):
+    @njit(**FAST)
+    def predictor(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam, dim, box, periodic, g, dt,
+                  alpha, wall_visc, nu_art, xs, us, conservative, m1):
+        _predictor_rows(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam, D, box, periodic,
+                        WRAP, g, dt, alpha, wall_visc, nu_art, xs, us, conservative, m1)
+    return predictor
+
+
+predictor = by_geometry(_predictor, """u* = u + Δt [g + viscous − (1−α)∇p/ρ],  x* = x + Δt u*  (§6 step 3, §4.3).
 
     Wall and dummy neighbours add η_ij = wall_visc · η_i (2 for no slip, 0 for free slip).
     The artificial viscosity ρ_i ν_art acts between fluid particles only, so that it damps
@@ -172,24 +179,7 @@ def predictor(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam, dim, box, perio
     of P (module docstring) for the conservative force (``conservative``): the one array
     gathered for the pressure, its minimum taken over the keys.
 
-    """
-    wrap = any_periodic(periodic, dim)
-    if not wrap and dim == 2:
-        _predictor_rows(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam,
-                        2, box, periodic, False, g, dt, alpha, wall_visc, nu_art, xs, us,
-                        conservative, m1)
-    elif not wrap:
-        _predictor_rows(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam,
-                        3, box, periodic, False, g, dt, alpha, wall_visc, nu_art, xs, us,
-                        conservative, m1)
-    elif dim == 2:
-        _predictor_rows(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam,
-                        2, box, periodic, True, g, dt, alpha, wall_visc, nu_art, xs, us,
-                        conservative, m1)
-    else:
-        _predictor_rows(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam,
-                        3, box, periodic, True, g, dt, alpha, wall_visc, nu_art, xs, us,
-                        conservative, m1)
+    """)
 
 
 @njit(inline="always", cache=True)
@@ -210,27 +200,20 @@ def _density_rows(xs, rho0, kind, start, nbr, re, n0, n0_eos, beta, c0, p_min, p
             p[i] = particle_pressure(s, n0, n0_eos, beta, rho0[i], c0, p_min, p_max)
 
 
-@njit(**FAST)
-def density_and_pressure(xs, rho0, kind, start, nbr, re, n0, n0_eos, beta, c0, p_min, p_max,
-                         dim, box, periodic, n_const, n, p, wall_eos):
-    """n* at x* for every particle; the EOS for fluid (and wall layers when ``wall_eos``).
+def _density_and_pressure(D, WRAP):
+    @njit(**FAST)
+    def density_and_pressure(xs, rho0, kind, start, nbr, re, n0, n0_eos, beta, c0, p_min,
+                             p_max, dim, box, periodic, n_const, n, p, wall_eos):
+        _density_rows(xs, rho0, kind, start, nbr, re, n0, n0_eos, beta, c0, p_min, p_max, D,
+                      box, periodic, WRAP, n_const, n, p, wall_eos)
+    return density_and_pressure
+
+
+density_and_pressure = by_geometry(_density_and_pressure, """n* at x* for every particle; the EOS for fluid (and wall layers when ``wall_eos``).
 
     Boundary particles list fluid neighbours only; ``n_const`` adds their fixed
     boundary–boundary share so that their number density is complete.
-    """
-    wrap = any_periodic(periodic, dim)
-    if not wrap and dim == 2:
-        _density_rows(xs, rho0, kind, start, nbr, re, n0, n0_eos, beta, c0, p_min, p_max,
-                      2, box, periodic, False, n_const, n, p, wall_eos)
-    elif not wrap:
-        _density_rows(xs, rho0, kind, start, nbr, re, n0, n0_eos, beta, c0, p_min, p_max,
-                      3, box, periodic, False, n_const, n, p, wall_eos)
-    elif dim == 2:
-        _density_rows(xs, rho0, kind, start, nbr, re, n0, n0_eos, beta, c0, p_min, p_max,
-                      2, box, periodic, True, n_const, n, p, wall_eos)
-    else:
-        _density_rows(xs, rho0, kind, start, nbr, re, n0, n0_eos, beta, c0, p_min, p_max,
-                      3, box, periodic, True, n_const, n, p, wall_eos)
+    """)
 
 
 @njit(inline="always", cache=True)
@@ -260,23 +243,16 @@ def _corrector_rows(x, xs, us, u, pk, rho, kind, start, nbr, re, n0, dim, box, p
             x[i, 2] += dt * u[i, 2]
 
 
-@njit(**FAST)
-def corrector(x, xs, us, u, pk, rho, kind, start, nbr, re, n0, dim, box, periodic, dt, alpha,
-              conservative, m1):
-    """u^{k+1} = u* − αΔt ∇p^{k+1}(x*)/ρ;  x^{k+1} = x^k + Δt u^{k+1}  (§6 steps 5–6)."""
-    wrap = any_periodic(periodic, dim)
-    if not wrap and dim == 2:
-        _corrector_rows(x, xs, us, u, pk, rho, kind, start, nbr, re, n0,
-                        2, box, periodic, False, dt, alpha, conservative, m1)
-    elif not wrap:
-        _corrector_rows(x, xs, us, u, pk, rho, kind, start, nbr, re, n0,
-                        3, box, periodic, False, dt, alpha, conservative, m1)
-    elif dim == 2:
-        _corrector_rows(x, xs, us, u, pk, rho, kind, start, nbr, re, n0,
-                        2, box, periodic, True, dt, alpha, conservative, m1)
-    else:
-        _corrector_rows(x, xs, us, u, pk, rho, kind, start, nbr, re, n0,
-                        3, box, periodic, True, dt, alpha, conservative, m1)
+def _corrector(D, WRAP):
+    @njit(**FAST)
+    def corrector(x, xs, us, u, pk, rho, kind, start, nbr, re, n0, dim, box, periodic, dt,
+                  alpha, conservative, m1):
+        _corrector_rows(x, xs, us, u, pk, rho, kind, start, nbr, re, n0, D, box, periodic,
+                        WRAP, dt, alpha, conservative, m1)
+    return corrector
+
+
+corrector = by_geometry(_corrector, """u^{k+1} = u* − αΔt ∇p^{k+1}(x*)/ρ;  x^{k+1} = x^k + Δt u^{k+1}  (§6 steps 5–6).""")
 
 
 @njit(parallel=True, cache=True)

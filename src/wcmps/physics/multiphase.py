@@ -9,7 +9,8 @@ import math
 from numba import njit, prange
 
 from ..kernel import support, weight
-from ..neighbors import any_periodic, pair_vector
+from ..neighbors import pair_vector
+from ..specialize import by_geometry
 from ..operators import (ZERO9, add_velocity_gradient,
                          pair_velocity_difference, strain_magnitude)
 
@@ -58,10 +59,16 @@ def _material_rows(rows, x, u, p, kind, phase, start, nbr, re, n0, dim, box, per
             rho[i] = blended_density(conc[i], rho_sat, rho_w)
 
 
-@njit(parallel=True, fastmath=True, cache=True)
-def material_state(rows, x, u, p, kind, phase, start, nbr, re, n0, dim, box, periodic, mirror,
-                   deviatoric, rho_sat, rho_w, e_mag, conc, p_smooth, rho):
-    """For the fluid particles ``rows``: |E| (§7), C_i = Σ_sed W / Σ_fluid W (§3, 0 without
+def _material_state(D, WRAP):
+    @njit(parallel=True, fastmath=True, cache=True)
+    def material_state(rows, x, u, p, kind, phase, start, nbr, re, n0, dim, box, periodic,
+                       mirror, deviatoric, rho_sat, rho_w, e_mag, conc, p_smooth, rho):
+        _material_rows(rows, x, u, p, kind, phase, start, nbr, re, n0, D, box, periodic, WRAP,
+                       mirror, deviatoric, rho_sat, rho_w, e_mag, conc, p_smooth, rho)
+    return material_state
+
+
+material_state = by_geometry(_material_state, """For the fluid particles ``rows``: |E| (§7), C_i = Σ_sed W / Σ_fluid W (§3, 0 without
     fluid neighbours), p̃_i = max(0, Σ p_j W / Σ W) over fluid neighbours (§8.1, p_i without
     them), and ρ_i of sediment particles (§3). Boundary rows keep their zeros.
 
@@ -69,17 +76,4 @@ def material_state(rows, x, u, p, kind, phase, start, nbr, re, n0, dim, box, per
     Newtonian water without SPS needs none of this): looping over them, rather than over
     all rows skipping the others, shares the work evenly between threads, since a spatial
     sort puts the bed in one block of rows. Compiled with the dimension and periodicity
-    constant, like the sweeps of ``stepping``."""
-    wrap = any_periodic(periodic, dim)
-    if not wrap and dim == 2:
-        _material_rows(rows, x, u, p, kind, phase, start, nbr, re, n0, 2, box, periodic, False,
-                       mirror, deviatoric, rho_sat, rho_w, e_mag, conc, p_smooth, rho)
-    elif not wrap:
-        _material_rows(rows, x, u, p, kind, phase, start, nbr, re, n0, 3, box, periodic, False,
-                       mirror, deviatoric, rho_sat, rho_w, e_mag, conc, p_smooth, rho)
-    elif dim == 2:
-        _material_rows(rows, x, u, p, kind, phase, start, nbr, re, n0, 2, box, periodic, True,
-                       mirror, deviatoric, rho_sat, rho_w, e_mag, conc, p_smooth, rho)
-    else:
-        _material_rows(rows, x, u, p, kind, phase, start, nbr, re, n0, 3, box, periodic, True,
-                       mirror, deviatoric, rho_sat, rho_w, e_mag, conc, p_smooth, rho)
+    constant, like the sweeps of ``stepping``.""")
