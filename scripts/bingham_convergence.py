@@ -7,7 +7,7 @@ edge errors. About 25 minutes on 2 cores: python scripts/bingham_convergence.py
 import json
 from pathlib import Path
 
-from wcmps.validation.registry import _poiseuille_bingham, cases_dir, simulate
+from wcmps.validation.registry import _poiseuille_bingham, bingham_summary, cases_dir, simulate
 
 res = {}
 for l0, L in ((0.05, 0.8), (0.025, 0.4)):
@@ -19,8 +19,6 @@ for l0, L in ((0.05, 0.8), (0.025, 0.4)):
           "output.checkpoint_interval=10.0"]
     sim = simulate(cases_dir() / "poiseuille_bingham.toml", out, ov)
     m = _poiseuille_bingham(sim, out, True)
-    res[l0] = {k: {kk: v[kk] for kk in ("value", "simulated", "exact")} if isinstance(v, dict)
-               else v for k, v in m.items()}
-    res[l0] |= {"steps": sim.model.steps, "wall_time_s": sim.stats["wall_time_s"]}
+    res[l0] = bingham_summary(m, sim)
     print(l0, json.dumps(res[l0]), flush=True)
 Path("runs/bingham_convergence.json").write_text(json.dumps(res, indent=1) + "\n")

@@ -13,7 +13,8 @@ import json
 import sys
 from pathlib import Path
 
-from wcmps.validation.registry import _poiseuille_bingham, bingham_warm_start, cases_dir, simulate
+from wcmps.validation.registry import (_poiseuille_bingham, bingham_summary, bingham_warm_start,
+                                      cases_dir, simulate)
 
 across, end = int(sys.argv[1]), float(sys.argv[2])
 out = Path(sys.argv[3] if len(sys.argv) > 3 else f"runs/bingham_{across}_warm")
@@ -21,6 +22,4 @@ sim = simulate(cases_dir() / "poiseuille_bingham.toml", out,
                bingham_warm_start(across, end)
                + ["output.checkpoint_interval=0.05", "output.keep_checkpoints=100", *sys.argv[4:]])
 m = _poiseuille_bingham(sim, out, True)
-print(json.dumps({k: {kk: v[kk] for kk in ("value", "simulated", "exact")} if isinstance(v, dict)
-                  else v for k, v in m.items()}
-                 | {"steps": sim.model.steps, "wall_time_s": sim.stats["wall_time_s"]}))
+print(json.dumps(bingham_summary(m, sim)))

@@ -171,6 +171,14 @@ def bingham_velocity(d, G: float, h: float, tau: float, mu: float):
 BINGHAM_ACROSS, BINGHAM_END = 100, 0.1
 
 
+def bingham_summary(metrics: dict, sim) -> dict:
+    """The plug figures of a Bingham run (value, simulated, exact of each metric), its steps
+    and wall time: what the Bingham scripts print."""
+    return {k: {kk: v[kk] for kk in ("value", "simulated", "exact")} if isinstance(v, dict)
+            else v for k, v in metrics.items()} | {"steps": sim.model.steps,
+                                                   "wall_time_s": sim.stats["wall_time_s"]}
+
+
 def bingham_warm_start(across: int, end: float) -> list[str]:
     """Overrides that start the Bingham channel of ``poiseuille_bingham.toml`` from the
     analytic profile at ``across`` rows (periodic length 16 l0), to time ``end``: each fluid
