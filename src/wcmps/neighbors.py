@@ -25,6 +25,7 @@ import numpy as np
 from numba import njit, prange
 
 from .particles import FLUID
+from .specialize import by_geometry
 
 
 @dataclass(frozen=True)
@@ -148,49 +149,53 @@ def _wrap(c, nc, periodic):
     return c
 
 
-@njit(parallel=True, cache=True)
-def _pairs(x, kind, coords, order, start, nc, reach, box, periodic, dim, rc2, cap, nbr):
-    """Write the neighbours of particle i to ``nbr[i*cap:]`` (fewer than ``cap`` of them)
+def _pairs_copy(D, WRAP):
+    @njit(parallel=True, cache=True)
+    def _pairs(x, kind, coords, order, start, nc, reach, box, periodic, dim, rc2, cap, nbr):
+        n = x.shape[0]
+        counts = np.zeros(n, dtype=np.int64)
+        zr = reach if D == 3 else 0
+        ordered = order.shape[0] > 0  # empty: the particles are already in cell order
+        last = cap - 1
+        for i in prange(n):
+            cnt = 0
+            bnd = kind[i] != FLUID
+            base = i * cap
+            for dz in range(-zr, zr + 1):
+                cz = _wrap(coords[i, 2] + dz, nc[2], periodic[2])
+                if cz < 0:
+                    continue
+                for dy in range(-reach, reach + 1):
+                    cy = _wrap(coords[i, 1] + dy, nc[1], periodic[1])
+                    if cy < 0:
+                        continue
+                    row = nc[0] * (cy + nc[1] * cz)
+                    for dx in range(-reach, reach + 1):
+                        cx = _wrap(coords[i, 0] + dx, nc[0], periodic[0])
+                        if cx < 0:
+                            continue
+                        c = cx + row
+                        for jj in range(start[c], start[c + 1]):
+                            j = order[jj] if ordered else jj
+                            rx, ry, rz = pair_vector(x, i, j, D, box, periodic, WRAP)
+                            # boundary particles list fluid neighbours only
+                            ok = ((rx * rx + ry * ry + rz * rz < rc2) & (j != i)
+                                  & ((not bnd) | (kind[j] == FLUID)))
+                            nbr[base + min(cnt, last)] = j
+                            cnt += 1 if ok else 0
+            counts[i] = cnt + 1 if cnt == cap else cnt
+        return counts
+    return _pairs
+
+
+_pairs = by_geometry(_pairs_copy, """Write the neighbours of particle i to ``nbr[i*cap:]`` (fewer than ``cap`` of them)
     and return the counts, more than ``cap`` for a row that did not fit. Cell c holds rows
     ``order[start[c]:start[c+1]]``, or those rows themselves when ``order`` is empty.
 
     Every candidate is stored and the count advances only for a neighbour: no branch on
     the distance test, which goes either way at random once the particles have mixed (the
     build took 1.5 times as long with it). The row's last slot takes the stores once the
-    row is full, so a row of exactly ``cap`` neighbours is reported as not fitting."""
-    n = x.shape[0]
-    counts = np.zeros(n, dtype=np.int64)
-    zr = reach if dim == 3 else 0
-    ordered = order.shape[0] > 0  # empty: the particles are already in cell order
-    last = cap - 1
-    for i in prange(n):
-        cnt = 0
-        bnd = kind[i] != FLUID
-        base = i * cap
-        for dz in range(-zr, zr + 1):
-            cz = _wrap(coords[i, 2] + dz, nc[2], periodic[2])
-            if cz < 0:
-                continue
-            for dy in range(-reach, reach + 1):
-                cy = _wrap(coords[i, 1] + dy, nc[1], periodic[1])
-                if cy < 0:
-                    continue
-                row = nc[0] * (cy + nc[1] * cz)
-                for dx in range(-reach, reach + 1):
-                    cx = _wrap(coords[i, 0] + dx, nc[0], periodic[0])
-                    if cx < 0:
-                        continue
-                    c = cx + row
-                    for jj in range(start[c], start[c + 1]):
-                        j = order[jj] if ordered else jj
-                        rx, ry, rz = pair_vector(x, i, j, dim, box, periodic)
-                        # boundary particles list fluid neighbours only
-                        ok = ((rx * rx + ry * ry + rz * rz < rc2) & (j != i)
-                              & ((not bnd) | (kind[j] == FLUID)))
-                        nbr[base + min(cnt, last)] = j
-                        cnt += 1 if ok else 0
-        counts[i] = cnt + 1 if cnt == cap else cnt
-    return counts
+    row is full, so a row of exactly ``cap`` neighbours is reported as not fitting.""")
 
 
 @njit(inline="always", cache=True)
