@@ -152,6 +152,14 @@ def _wrap(c, nc, periodic):
 def _pairs_copy(D, WRAP):
     @njit(parallel=True, cache=True)
     def _pairs(x, kind, coords, order, start, nc, reach, box, periodic, dim, rc2, cap, nbr):
+        """Write the neighbours of particle i to ``nbr[i*cap:]`` (fewer than ``cap`` of them)
+        and return the counts, more than ``cap`` for a row that did not fit. Cell c holds rows
+        ``order[start[c]:start[c+1]]``, or those rows themselves when ``order`` is empty.
+
+        Every candidate is stored and the count advances only for a neighbour: no branch on
+        the distance test, which goes either way at random once the particles have mixed (the
+        build took 1.5 times as long with it). The row's last slot takes the stores once the
+        row is full, so a row of exactly ``cap`` neighbours is reported as not fitting."""
         n = x.shape[0]
         counts = np.zeros(n, dtype=np.int64)
         zr = reach if D == 3 else 0
@@ -188,14 +196,7 @@ def _pairs_copy(D, WRAP):
     return _pairs
 
 
-_pairs = by_geometry(_pairs_copy, """Write the neighbours of particle i to ``nbr[i*cap:]`` (fewer than ``cap`` of them)
-    and return the counts, more than ``cap`` for a row that did not fit. Cell c holds rows
-    ``order[start[c]:start[c+1]]``, or those rows themselves when ``order`` is empty.
-
-    Every candidate is stored and the count advances only for a neighbour: no branch on
-    the distance test, which goes either way at random once the particles have mixed (the
-    build took 1.5 times as long with it). The row's last slot takes the stores once the
-    row is full, so a row of exactly ``cap`` neighbours is reported as not fitting.""")
+_pairs = by_geometry(_pairs_copy)
 
 
 @njit(inline="always", cache=True)

@@ -2,11 +2,11 @@
 
 With the dimension and the presence of a periodic direction as constants the compiler drops
 the branches on them from the neighbour loops and vectorizes them (docs/performance.md).
-A sweep is written once as ``factory(dim, wrap)``, returning a jitted function whose body
-takes both from the enclosing scope; ``by_geometry`` builds the four copies (Numba caches
-each: a closure's cached code is keyed on the values it closes over) and returns the
-function that callers use, which picks the copy from its own ``dim`` and ``periodic``
-arguments.
+A sweep is written once as ``factory(dim, wrap)``, returning a jitted function (with the
+sweep's docstring) whose body takes both from the enclosing scope; ``by_geometry`` builds
+the four copies (Numba caches each: a closure's cached code is keyed on the values it
+closes over) and returns the function that callers use, which picks the copy from its own
+``dim`` and ``periodic`` arguments.
 """
 
 from __future__ import annotations
@@ -14,18 +14,19 @@ from __future__ import annotations
 import inspect
 
 
-def by_geometry(factory, doc: str):
-    """The sweep of ``factory`` for callers: same arguments as the copies (among them
-    ``dim`` and ``periodic``, which choose the copy), docstring ``doc``."""
+def by_geometry(factory):
+    """The sweep of ``factory`` for callers: the copies' arguments (among them ``dim`` and
+    ``periodic``, which choose the copy) and their docstring."""
     copies = {(d, w): factory(d, w) for d in (2, 3) for w in (False, True)}
-    params = list(inspect.signature(copies[2, False].py_func).parameters)
+    first = copies[2, False].py_func
+    params = list(inspect.signature(first).parameters)
     at_dim, at_periodic = params.index("dim"), params.index("periodic")
 
     def sweep(*args):
         dim = args[at_dim]
         return copies[dim, bool(args[at_periodic][:dim].any())](*args)
 
-    sweep.__doc__ = doc
-    sweep.__name__ = sweep.__qualname__ = copies[2, False].py_func.__name__
+    sweep.__doc__ = first.__doc__
+    sweep.__name__ = sweep.__qualname__ = first.__name__
     sweep.copies = copies
     return sweep

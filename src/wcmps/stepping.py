@@ -17,11 +17,11 @@ m1 = Σ −W'(r) r on the lattice makes it exact for a linear p there. It is acc
 same sums, with P_j for p_j, −W'/r for W/r² and −P_i for p̂_i.
 
 The sweeps are compiled once per dimension and periodicity, each copy with them constant
-(``specialize.by_geometry``): the compiler then drops the branches on them. The neighbour loops have no other branch
-either (pairs outside the support add zeros, ``kernel.support``; the rest are selects), so
-the compiler vectorizes them all. A branch per pair on the support cost little while the
-particles sat on their lattice and a third of the predictor's time once the flow had
-mixed them, when it goes either way at random.
+(``specialize.by_geometry``): the compiler then drops the branches on them. The neighbour
+loops have no other branch either (pairs outside the support add zeros, ``kernel.support``;
+the rest are selects), so the compiler vectorizes them all. A branch per pair on the
+support cost little while the particles sat on their lattice and a third of the
+predictor's time once the flow had mixed them, when it goes either way at random.
 """
 
 from __future__ import annotations
@@ -166,20 +166,20 @@ def _predictor(D, WRAP):
     @njit(**FAST)
     def predictor(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam, dim, box, periodic, g, dt,
                   alpha, wall_visc, nu_art, xs, us, conservative, m1):
+        """u* = u + Δt [g + viscous − (1−α)∇p/ρ],  x* = x + Δt u*  (§6 step 3, §4.3).
+
+        Wall and dummy neighbours add η_ij = wall_visc · η_i (2 for no slip, 0 for free slip).
+        The artificial viscosity ρ_i ν_art acts between fluid particles only, so that it damps
+        particle noise without adding wall friction. ``pk`` holds ``pressure_keys`` of p, or
+        of P (module docstring) for the conservative force (``conservative``): the one array
+        gathered for the pressure, its minimum taken over the keys.
+        """
         _predictor_rows(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam, D, box, periodic,
                         WRAP, g, dt, alpha, wall_visc, nu_art, xs, us, conservative, m1)
     return predictor
 
 
-predictor = by_geometry(_predictor, """u* = u + Δt [g + viscous − (1−α)∇p/ρ],  x* = x + Δt u*  (§6 step 3, §4.3).
-
-    Wall and dummy neighbours add η_ij = wall_visc · η_i (2 for no slip, 0 for free slip).
-    The artificial viscosity ρ_i ν_art acts between fluid particles only, so that it damps
-    particle noise without adding wall friction. ``pk`` holds ``pressure_keys`` of p, or
-    of P (module docstring) for the conservative force (``conservative``): the one array
-    gathered for the pressure, its minimum taken over the keys.
-
-    """)
+predictor = by_geometry(_predictor)
 
 
 @njit(inline="always", cache=True)
@@ -204,16 +204,17 @@ def _density_and_pressure(D, WRAP):
     @njit(**FAST)
     def density_and_pressure(xs, rho0, kind, start, nbr, re, n0, n0_eos, beta, c0, p_min,
                              p_max, dim, box, periodic, n_const, n, p, wall_eos):
+        """n* at x* for every particle; the EOS for fluid (and wall layers when ``wall_eos``).
+
+        Boundary particles list fluid neighbours only; ``n_const`` adds their fixed
+        boundary–boundary share so that their number density is complete.
+        """
         _density_rows(xs, rho0, kind, start, nbr, re, n0, n0_eos, beta, c0, p_min, p_max, D,
                       box, periodic, WRAP, n_const, n, p, wall_eos)
     return density_and_pressure
 
 
-density_and_pressure = by_geometry(_density_and_pressure, """n* at x* for every particle; the EOS for fluid (and wall layers when ``wall_eos``).
-
-    Boundary particles list fluid neighbours only; ``n_const`` adds their fixed
-    boundary–boundary share so that their number density is complete.
-    """)
+density_and_pressure = by_geometry(_density_and_pressure)
 
 
 @njit(inline="always", cache=True)
@@ -247,12 +248,13 @@ def _corrector(D, WRAP):
     @njit(**FAST)
     def corrector(x, xs, us, u, pk, rho, kind, start, nbr, re, n0, dim, box, periodic, dt,
                   alpha, conservative, m1):
+        """u^{k+1} = u* − αΔt ∇p^{k+1}(x*)/ρ;  x^{k+1} = x^k + Δt u^{k+1}  (§6 steps 5–6)."""
         _corrector_rows(x, xs, us, u, pk, rho, kind, start, nbr, re, n0, D, box, periodic,
                         WRAP, dt, alpha, conservative, m1)
     return corrector
 
 
-corrector = by_geometry(_corrector, """u^{k+1} = u* − αΔt ∇p^{k+1}(x*)/ρ;  x^{k+1} = x^k + Δt u^{k+1}  (§6 steps 5–6).""")
+corrector = by_geometry(_corrector)
 
 
 @njit(parallel=True, cache=True)

@@ -63,17 +63,18 @@ def _material_state(D, WRAP):
     @njit(parallel=True, fastmath=True, cache=True)
     def material_state(rows, x, u, p, kind, phase, start, nbr, re, n0, dim, box, periodic,
                        mirror, deviatoric, rho_sat, rho_w, e_mag, conc, p_smooth, rho):
+        """For the fluid particles ``rows``: |E| (§7), C_i = Σ_sed W / Σ_fluid W (§3, 0 without
+        fluid neighbours), p̃_i = max(0, Σ p_j W / Σ W) over fluid neighbours (§8.1, p_i without
+        them), and ρ_i of sediment particles (§3). Boundary rows keep their zeros.
+
+        ``rows`` lists the particles to update (all fluid rows, or only the sediment when a
+        Newtonian water without SPS needs none of this): looping over them, rather than over
+        all rows skipping the others, shares the work evenly between threads, since a spatial
+        sort puts the bed in one block of rows. Compiled with the dimension and periodicity
+        constant, like the sweeps of ``stepping``."""
         _material_rows(rows, x, u, p, kind, phase, start, nbr, re, n0, D, box, periodic, WRAP,
                        mirror, deviatoric, rho_sat, rho_w, e_mag, conc, p_smooth, rho)
     return material_state
 
 
-material_state = by_geometry(_material_state, """For the fluid particles ``rows``: |E| (§7), C_i = Σ_sed W / Σ_fluid W (§3, 0 without
-    fluid neighbours), p̃_i = max(0, Σ p_j W / Σ W) over fluid neighbours (§8.1, p_i without
-    them), and ρ_i of sediment particles (§3). Boundary rows keep their zeros.
-
-    ``rows`` lists the particles to update (all fluid rows, or only the sediment when a
-    Newtonian water without SPS needs none of this): looping over them, rather than over
-    all rows skipping the others, shares the work evenly between threads, since a spatial
-    sort puts the bed in one block of rows. Compiled with the dimension and periodicity
-    constant, like the sweeps of ``stepping``.""")
+material_state = by_geometry(_material_state)
