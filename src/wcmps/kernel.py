@@ -18,11 +18,17 @@ def weight(r: float, re: float) -> float:
 
 
 @njit(inline="always", cache=True)
-def weight_slope_over_r(r: float, re: float) -> float:
-    """−W'(r)/r = 3 (1 − r/r_e)² / (r_e r): the pair factor of the conservative pressure
-    force, the gradient of the same W that the number density sums."""
+def weight_slope(r: float, re: float) -> float:
+    """−W'(r) = 3 (1 − r/r_e)² / r_e for r < r_e, else 0."""
     q = max(1.0 - r / re, 0.0)
-    return 3.0 * q * q / (re * r)
+    return 3.0 * q * q / re
+
+
+@njit(inline="always", cache=True)
+def weight_slope_over_r(r: float, re: float) -> float:
+    """−W'(r)/r: the pair factor of the conservative pressure force, the gradient of the
+    same W that the number density sums."""
+    return weight_slope(r, re) / r
 
 
 @njit(inline="always", cache=True)

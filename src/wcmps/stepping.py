@@ -33,7 +33,7 @@ from llvmlite import ir
 from numba import njit, prange, types
 from numba.extending import intrinsic
 
-from .kernel import support, weight, weight_slope_over_r
+from .kernel import support, weight, weight_slope, weight_slope_over_r
 from .neighbors import pair_vector
 from .operators import harmonic_mean_and_quotient
 from .particles import FLUID, WALL
@@ -93,10 +93,7 @@ def _pair_factor(conservative, w, r, r2, re):
 @njit(inline="always", cache=True)
 def _pair_factor_parts(conservative, w, r, r2, re):
     """_pair_factor as (numerator, denominator), for a loop that divides once per pair."""
-    if conservative:
-        q = max(1.0 - r / re, 0.0)
-        return 3.0 * q * q / re, r
-    return w, r2
+    return (weight_slope(r, re), r) if conservative else (w, r2)
 
 
 @njit(inline="always", cache=True)
