@@ -29,6 +29,7 @@ from numba import njit, prange
 from ..kernel import support, weight
 from ..neighbors import pair_vector
 from ..particles import FLUID, WATER
+from .walls import segment_offset
 
 KAPPA = 0.41
 E_SMOOTH = 9.8
@@ -104,14 +105,10 @@ def nearest_surface(x, i, dim, tanks, tank_open, boxes, segs):
     for k in range(segs.shape[0]):
         dx = segs[k, 2] - segs[k, 0]
         dy = segs[k, 3] - segs[k, 1]
-        ln = math.sqrt(dx * dx + dy * dy)
         # segs[k, 4] orients the normal into the solid: fluid side where it is negative.
         if ((x[i, 0] - segs[k, 0]) * dy - (x[i, 1] - segs[k, 1]) * dx) * segs[k, 4] > 0.0:
             continue
-        t = ((x[i, 0] - segs[k, 0]) * dx + (x[i, 1] - segs[k, 1]) * dy) / (ln * ln)
-        t = min(max(t, 0.0), 1.0)
-        fx = x[i, 0] - segs[k, 0] - t * dx
-        fy = x[i, 1] - segs[k, 1] - t * dy
+        fx, fy = segment_offset(x, i, segs, k)
         dist = math.sqrt(fx * fx + fy * fy)
         if 0.0 < dist < best:
             best = dist

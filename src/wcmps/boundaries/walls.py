@@ -51,6 +51,16 @@ def wall_pressure_extrapolate(x, p, rho, kind, start, nbr, re, g, dim, box, peri
 
 
 @njit(inline="always", cache=True)
+def segment_offset(x, i, segs, k):
+    """Particle i minus its nearest point on polyline segment k (rows of ``segments_of``)."""
+    dx = segs[k, 2] - segs[k, 0]
+    dy = segs[k, 3] - segs[k, 1]
+    t = ((x[i, 0] - segs[k, 0]) * dx + (x[i, 1] - segs[k, 1]) * dy) / (dx * dx + dy * dy)
+    t = min(max(t, 0.0), 1.0)
+    return x[i, 0] - (segs[k, 0] + t * dx), x[i, 1] - (segs[k, 1] + t * dy)
+
+
+@njit(inline="always", cache=True)
 def _reflect_axis(x, u, i, d, plane, sign):
     """Mirror coordinate d of particle i across ``plane``; flip its velocity if inward.
 
@@ -109,12 +119,7 @@ def penetration_guard(x, u, kind, dim, thick, tanks, tank_open, boxes, segs):
             best = 1e300
             bk = -1
             for k in range(segs.shape[0]):
-                dx = segs[k, 2] - segs[k, 0]
-                dy = segs[k, 3] - segs[k, 1]
-                t = ((x[i, 0] - segs[k, 0]) * dx + (x[i, 1] - segs[k, 1]) * dy) / (dx * dx + dy * dy)
-                t = min(max(t, 0.0), 1.0)
-                fx = segs[k, 0] + t * dx - x[i, 0]
-                fy = segs[k, 1] + t * dy - x[i, 1]
+                fx, fy = segment_offset(x, i, segs, k)
                 dist = fx * fx + fy * fy
                 if dist < best:
                     best, bk = dist, k
