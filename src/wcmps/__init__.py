@@ -1,5 +1,9 @@
 """wcmps: Weakly-Compressible MPS for water–sediment flows with the μ(I) rheology."""
 
+from . import compile_cache
+
+compile_cache.configure()  # before the kernel modules below are imported
+
 from .case.loader import load_case
 from .case.schema import Case
 from .model import Model

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import shutil
 import sys
 from pathlib import Path
@@ -28,36 +29,83 @@ def _setup_logging(out: Path | None, quiet: bool = False) -> None:
 
 
 def _threads(n: int | None) -> None:
-    if n:
-        import numba
+    """``--threads N`` fixes the count; without it the runs measure it (threads.py)."""
+    from .threads import request
 
-        numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
+    request(n)
+
+
+def _positive_int(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return n
+
+
+def _overrides(a) -> list[str]:
+    """The --set texts, and --allow-large as the schema key it stands for."""
+    return list(a.set or []) + (["numerics.allow_large=true"] if a.allow_large else [])
+
+
+def _check_output(out: Path) -> None:
+    """OUT must be a folder that exists or can be made, and writable: refused before the
+    model is built, so that nothing is written anywhere on bad input."""
+    try:
+        if out.exists() and not out.is_dir():
+            raise CaseError(str(out), None, "expected a folder for the output; this is a file")
+        parent = out
+        while not parent.exists():
+            parent = parent.parent
+    except OSError as e:  # a folder on the way that may not be searched
+        raise CaseError(str(out), None, f"cannot reach the output ({e.strerror})") from None
+    if not parent.is_dir():
+        raise CaseError(str(out), None, f"cannot make the output folder: {parent} is a file")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise CaseError(str(out), None, f"cannot write the output: {parent} is not writable")
+
+
+def _model(case, file: str):
+    from .model import Model
+
+    try:
+        return Model(case, file)
+    except MemoryError:  # past the size check with numerics.allow_large
+        raise CaseError(file, None, "not enough memory to build the case") from None
 
 
 def cmd_run(a) -> int:
     from .case.loader import load_case
-    from .model import Model
+    from .output.lock import FolderLock
     from .simulation import Simulation
 
-    case = load_case(a.case, a.set)
+    case = load_case(a.case, _overrides(a))
     out = Path(a.output)
     # Everything that can fail on bad input happens before OUT is touched.
-    model = Model(case, str(a.case))
+    _check_output(out)
     if (out / "case.resolved.toml").exists() and not a.overwrite:
         raise CaseError(str(out), None, "already holds a run: use `wcmps restart` to continue it "
                         "or --overwrite to replace it")
-    if a.overwrite and out.exists():
-        for sub in ("vtk", "checkpoints"):
-            shutil.rmtree(out / sub, ignore_errors=True)
-        for f in ("particles.pvd", "summary.json", "probes.csv", "run.log", "case.resolved.toml"):
-            (out / f).unlink(missing_ok=True)
-    out.mkdir(parents=True, exist_ok=True)
+    model = _model(case, str(a.case))
     _threads(a.threads)
-    _setup_logging(out, a.quiet)
-    sim = Simulation(model, out, str(a.case))
-    sim.prepare()
-    summary = sim.run()
-    _plots(out, sim)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise CaseError(str(out), None, f"cannot make the output folder ({e.strerror})") from None
+    with FolderLock(out):  # a run still writing there keeps it: nothing is replaced
+        if a.overwrite:
+            for sub in ("vtk", "checkpoints"):
+                shutil.rmtree(out / sub, ignore_errors=True)
+            for f in ("particles.pvd", "summary.json", "probes.csv", "run.log",
+                      "case.resolved.toml"):
+                (out / f).unlink(missing_ok=True)
+        _setup_logging(out, a.quiet)
+        sim = Simulation(model, out, str(a.case))
+        sim.prepare()
+        summary = sim.run()
+        _plots(out, sim)
     print(json.dumps({k: summary[k] for k in ("status", "steps", "physical_time", "wall_time_s",
                                                "particle_steps_per_s")}))
     return 0
@@ -72,7 +120,9 @@ def _plots(out: Path, sim) -> None:
 
 
 def cmd_restart(a) -> int:
+    from .case.geometry import check_size
     from .case.loader import load_case
+    from .output.lock import FolderLock
     from .simulation import Simulation
 
     out = Path(a.output)
@@ -83,26 +133,27 @@ def cmd_restart(a) -> int:
     if a.end is not None:
         overrides.append(f"time.end={a.end}")
     case = load_case(resolved, overrides)
-    _threads(a.threads)
-    _setup_logging(out, a.quiet)
-    sim = Simulation.resume(case, out, str(resolved))
-    if overrides:
-        from .case.loader import dump_case
-        from .output.atomic import atomic_write_text
+    check_size(case, str(resolved))  # a new end time can ask for an absurd number of steps
+    with FolderLock(out):  # before anything in OUT changes
+        _threads(a.threads)
+        _setup_logging(out, a.quiet)
+        sim = Simulation.resume(case, out, str(resolved), step=a.from_step)
+        if overrides:
+            from .case.loader import dump_case
+            from .output.atomic import atomic_write_text
 
-        atomic_write_text(resolved, dump_case(case))
-    summary = sim.run()
-    _plots(out, sim)
+            atomic_write_text(resolved, dump_case(case))
+        summary = sim.run()
+        _plots(out, sim)
     print(json.dumps({k: summary[k] for k in ("status", "steps", "physical_time", "wall_time_s")}))
     return 0
 
 
 def cmd_info(a) -> int:
     from .case.loader import load_case
-    from .model import Model
 
-    case = load_case(a.case, a.set)
-    m = Model(case, str(a.case))
+    case = load_case(a.case, _overrides(a))
+    m = _model(case, str(a.case))
     info = {
         "case": case.case.name, "dim": m.dim, "l0": m.l0, "re_over_l0": m.re / m.l0,
         "particles": m.particles.counts(), "total": m.particles.n, "n0": m.n0,
@@ -120,12 +171,14 @@ def cmd_validate(a) -> int:
     from .validation import registry
 
     _setup_logging(None, a.quiet)  # each case's log and its progress go to stderr
+    overrides = tuple(_overrides(a))
     if a.all:
         root = Path(a.output or "validation")
+        _check_output(root)
         _threads(a.threads)
         summary = {}
         for name in registry.CASES:
-            r = registry.run(name, root / name, quick=a.quick, overrides=tuple(a.set or ()))
+            r = registry.run(name, root / name, quick=a.quick, overrides=overrides)
             summary[name] = r["pass"]
             print(f"{name:20s} {'PASS' if r['pass'] else 'FAIL'}", flush=True)
         return 0 if all(summary.values()) else 1
@@ -134,8 +187,9 @@ def cmd_validate(a) -> int:
             print(f"{name:20s} {v.summary}")
         return 0
     out = Path(a.output or f"validation/{a.name}")
+    _check_output(out)
     _threads(a.threads)
-    result = registry.run(a.name, out, quick=a.quick, overrides=tuple(a.set or ()))
+    result = registry.run(a.name, out, quick=a.quick, overrides=overrides)
     print(json.dumps(result, indent=2))
     return 0 if result["pass"] else 1
 
@@ -213,6 +267,8 @@ def cmd_bench(a) -> int:
 
 
 BENCH_CASES = ("dam_break_2d_water", "erodible_dam_break_2phase")
+ALLOW_LARGE = ("build a case past the size check (memory, steps): numerics.allow_large = true, "
+               "see docs/case-reference.md")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -222,20 +278,25 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("case")
     r.add_argument("-o", "--output", required=True, help="output folder OUT")
     r.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a key")
-    r.add_argument("--threads", type=int, help="compute threads (default: all cores)")
+    r.add_argument("--threads", type=_positive_int, help="compute threads (default: all cores)")
     r.add_argument("--overwrite", action="store_true", help="replace a run already in OUT")
+    r.add_argument("--allow-large", action="store_true", help=ALLOW_LARGE)
     r.add_argument("-q", "--quiet", action="store_true")
     r.set_defaults(func=cmd_run)
     s = sub.add_parser("restart", help="continue a run from its latest checkpoint")
     s.add_argument("output")
     s.add_argument("--end", type=float, help="new end time (s)")
+    s.add_argument("--from", dest="from_step", type=int, metavar="STEP",
+                   help="the kept checkpoint to go on from, by step (default: the newest "
+                   "readable one); the later ones are removed")
     s.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE")
-    s.add_argument("--threads", type=int)
+    s.add_argument("--threads", type=_positive_int)
     s.add_argument("-q", "--quiet", action="store_true")
     s.set_defaults(func=cmd_restart)
     i = sub.add_parser("info", help="particle counts, n0, lambda and the time step of a case")
     i.add_argument("case")
     i.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE")
+    i.add_argument("--allow-large", action="store_true", help=ALLOW_LARGE)
     i.set_defaults(func=cmd_info)
     v = sub.add_parser("validate", help="run a shipped validation case and check its metrics")
     v.add_argument("name", nargs="?")
@@ -243,7 +304,8 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--list", action="store_true")
     v.add_argument("--all", action="store_true", help="run every case into OUT/NAME")
     v.add_argument("--quick", action="store_true", help="coarse, short version (for tests)")
-    v.add_argument("--threads", type=int)
+    v.add_argument("--threads", type=_positive_int)
+    v.add_argument("--allow-large", action="store_true", help=ALLOW_LARGE)
     v.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
                    help="change the shipped case (e.g. particles.l0=0.025); recorded in metrics.json")
     v.add_argument("-q", "--quiet", action="store_true", help="no log or progress on stderr")

@@ -15,7 +15,13 @@ class CaseError(WcmpsError):
     def __init__(self, file: str, key: str | None, expected: str):
         self.file, self.key, self.expected = file, key, expected
         where = f"key '{key}': " if key else ""
-        super().__init__(f"{file}: {where}{expected}")
+        super().__init__(_one_line(f"{file}: {where}{expected}"))
+
+
+def _one_line(text: str) -> str:
+    """Control characters (a newline in a quoted TOML key, a file name) escaped: the report
+    stays one line."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
 
 class BlowUp(WcmpsError):

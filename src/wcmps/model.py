@@ -52,7 +52,11 @@ class _Clock:
 class Model:
     """One case's particles and discretisation; ``step()`` advances by one Δt (method.md §6)."""
 
-    def __init__(self, case: Case, file: str = "<case>", particles: Particles | None = None):
+    def __init__(self, case: Case, file: str = "<case>", particles: Particles | None = None,
+                 x_built: np.ndarray | None = None):
+        """``particles`` and ``x_built`` restore a checkpoint: the rows in their saved order
+        and the positions at the neighbour list's last build, from which the same list is
+        built again without a sort, so the run goes on as if never stopped."""
         self.case = case
         self.dim = dim = case.dim
         pc = case.particles
@@ -126,7 +130,10 @@ class Model:
         self.removed = 0
         self.conservative = case.physics.pressure_gradient == "conservative"
         self._scratch()
-        self.rebuild()
+        if x_built is None:
+            self.rebuild()
+        else:
+            self._rebuild_as_at(x_built)
         self._boundary_setup()
         self.place_walls()
         if not restored:
@@ -187,7 +194,8 @@ class Model:
                 if per:
                     d[:, k] -= self.grid.box[k] * np.round(d[:, k] / self.grid.box[k])
             d2 = (d**2).sum(1)
-            first = np.lexsort((d2, rows))
+            # ties (a lattice) go to the lowest id: the same choice in any row order
+            first = np.lexsort((ids[nb], d2, rows))
             keep = np.ones(len(first), bool)
             keep[1:] = rows[first][1:] != rows[first][:-1]
             nearest = dict(zip(ids[rows[first][keep]].tolist(), ids[nb[first][keep]].tolist()))
@@ -209,8 +217,12 @@ class Model:
             self._n_const_vals = self.movers.boundary_density(
                 P.x, P.id, rows, self.time if t is None else t)
             return
-        self._n_const_ids = P.id[bnd].copy()
-        self._n_const_vals = mutual_number_density(P.x[bnd], self.grid, self.re)
+        # In id order, not row order: the sums then add in the same order whatever the rows'
+        # order at the start (a restart sets up from its checkpoint's).
+        rows = np.nonzero(bnd)[0]
+        rows = rows[np.argsort(P.id[rows], kind="stable")]
+        self._n_const_ids = P.id[rows].copy()
+        self._n_const_vals = mutual_number_density(P.x[rows], self.grid, self.re)
 
     def place_walls(self) -> None:
         """Moving walls' guard surfaces and velocities at the current time."""
@@ -253,6 +265,19 @@ class Model:
         self._refresh_fluid_rows()
         if hasattr(self, "_dummy_map"):
             self._refresh_boundary_rows()
+
+    def _rebuild_as_at(self, x_built: np.ndarray) -> None:
+        """The neighbour list of the last build from its positions, the rows as they are: they
+        are still in the order that build sorted them into, which a stable sort keeps, so
+        the list (and every sum over it) is the one the interrupted run had."""
+        P = self.particles
+        if x_built.shape != P.x.shape:
+            raise CaseError("<checkpoint>", "x_built", f"expected {P.x.shape} positions, got "
+                            f"{x_built.shape}")
+        self.nlist.build(np.ascontiguousarray(x_built), P.kind)
+        self.force_rebuild = False
+        self._update_pressure_scratch()
+        self._refresh_fluid_rows()
 
     def _refresh_fluid_rows(self) -> None:
         """Row lists of the fluid and of the sediment particles (rows change when sorted)."""
@@ -420,7 +445,8 @@ class Model:
         if water_too:  # otherwise the water's η is the constant set at start
             self.rheology.effective_viscosity(P.e_mag, P.kind, P.phase, P.eta)
         if self.mu_i is not None:
-            wet = self.effective_pressure.compute(P, self.fluid_rows, self.sediment_rows)
+            g_now = abs(self.g[self.dim - 1]) or math.sqrt(float(self.g @ self.g))
+            wet = self.effective_pressure.compute(P, self.fluid_rows, self.sediment_rows, g_now)
             self.mu_i.effective_viscosity(P, wet, self.sediment_rows)
         if self.sps is not None:
             self.sps.add(P)

@@ -12,14 +12,16 @@ from pathlib import Path
 import numpy as np
 
 from .case.loader import dump_case
-from .errors import BlowUp, WcmpsError
+from .errors import BlowUp
 from .model import Model
 from .output.atomic import atomic_write_text
-from .output.checkpoint import (checkpoint_name, latest_checkpoint, load_checkpoint,
-                                prune_checkpoints, save_checkpoint)
+from .errors import CaseError
+from .output.checkpoint import (checkpoint_name, clean_temporaries, latest_good_checkpoint,
+                                list_checkpoints, prune_checkpoints, save_checkpoint)
 from .output.probes import Probes
 from .output.vtk import PVDWriter, write_vtu
 from .particles import Particles
+from .threads import ThreadChooser, requested
 
 log = logging.getLogger("wcmps")
 
@@ -74,6 +76,31 @@ class Progress:
             sys.stderr.write("\n")
 
 
+def particle_set(case) -> dict[str, object]:
+    """The case keys that fix the particle set of a run (its fills, spacing, walls, domain,
+    and the densities baked into each particle's ρ0), flattened to dotted names: a
+    checkpoint carries them, and a restart refuses to change them."""
+    data = case.model_dump(mode="json", include={"domain", "particles", "fluid", "walls"})
+    data["materials"] = {"water": {"density": case.materials.water.density}}
+    if case.materials.sediment is not None:
+        sd = case.materials.sediment
+        data["materials"]["sediment"] = {"grain_density": sd.grain_density,
+                                         "packing": sd.packing}
+    flat: dict[str, object] = {}
+
+    def walk(prefix: str, v) -> None:
+        if isinstance(v, dict):
+            for k, w in v.items():
+                walk(f"{prefix}.{k}" if prefix else str(k), w)
+        elif isinstance(v, list) and v and all(isinstance(w, dict) for w in v):
+            for k, w in enumerate(v):
+                walk(f"{prefix}.{k}", w)
+        else:
+            flat[prefix] = v
+    walk("", data)
+    return flat
+
+
 def particle_fields(model: Model) -> dict[str, np.ndarray]:
     """What a VTK snapshot holds; derived fields are computed only when written."""
     P = model.particles
@@ -104,6 +131,7 @@ class Simulation:
                       "particle_steps": 0.0}
         self.vtk_count = 0
         self.pvd: PVDWriter | None = None
+        self.threads: ThreadChooser | None = None
 
     # -- files --------------------------------------------------------------------------
     def prepare(self) -> None:
@@ -151,27 +179,50 @@ class Simulation:
         m = self.model
         arrays = m.particles.state()
         arrays["probes"] = self.probes.array()
+        # The positions at the list's last build: the restart builds the same list from them
+        # (Model), so that writing a checkpoint changes nothing in the run.
+        arrays["x_built"] = m.nlist.x_built
         attrs = {"time": m.time, "steps": m.steps, "removed": m.removed, "next_id": m.particles.next_id,
                  "load_start": m.load_start,
                  "vtk_count": self.vtk_count, "vtk_next": self.vtk.next, "ckpt_next": self.ckpt.next,
-                 "probe_next": self.probe_sched.next, "stats": self.stats}
+                 "probe_next": self.probe_sched.next, "stats": self.stats,
+                 "particle_set": particle_set(m.case)}
         folder = self.out / "checkpoints"
         save_checkpoint(folder / checkpoint_name(m.steps), arrays, attrs)
         prune_checkpoints(folder, m.case.output.keep_checkpoints)
         self.write_probes()
-        # The restarted run rebuilds its neighbour list first; so does this one, which keeps
-        # the two runs identical to the last bit.
-        m.force_rebuild = True
 
     @classmethod
-    def resume(cls, case, out: Path, file: str) -> "Simulation":
-        path = latest_checkpoint(out / "checkpoints")
-        if path is None:
-            raise WcmpsError(f"{out}: no checkpoint to restart from")
-        arrays, attrs = load_checkpoint(path)
+    def resume(cls, case, out: Path, file: str, step: int | None = None) -> "Simulation":
+        """The run in ``out`` from its newest readable checkpoint (or the one at ``step``),
+        continued exactly: the same bits as if it had never stopped. Checkpoints after the
+        one taken are removed (the run writes them again)."""
+        folder = out / "checkpoints"
+        gone = clean_temporaries(out)
+        if gone:
+            log.info("removed %d temporary file(s) of an interrupted write", len(gone))
+        if step is not None:
+            later = [p for s, p in list_checkpoints(folder) if s > step]
+            if not any(s == step for s, _ in list_checkpoints(folder)):
+                kept = ", ".join(str(s) for s, _ in list_checkpoints(folder)) or "none"
+                raise CaseError(str(folder), None, f"no checkpoint at step {step} (kept: {kept})")
+            for p in later:
+                p.unlink()
+        found = latest_good_checkpoint(folder, warn=log.warning)
+        if found is None:
+            raise CaseError(str(folder), None, "no readable checkpoint to restart from")
+        path, arrays, attrs = found
+        _check_particle_set(case, attrs, path)
+        for _, p in list_checkpoints(folder):
+            if p.name > path.name:
+                p.unlink()
         probes = arrays.pop("probes")
+        x_built = arrays.pop("x_built", None)
+        if x_built is None:
+            log.warning("%s has no neighbour-list positions (an older format): the run goes "
+                        "on from it, but not to the bit", path.name)
         particles = Particles.from_state(case.dim, arrays, attrs["next_id"])
-        model = Model(case, file, particles=particles)
+        model = Model(case, file, particles=particles, x_built=x_built)
         model.time, model.steps, model.removed = attrs["time"], attrs["steps"], attrs["removed"]
         model.load_start = attrs.get("load_start", 0.0)
         model.place_walls()
@@ -193,6 +244,7 @@ class Simulation:
         end = m.case.time.end if end is None else end
         progress = Progress(end, m.case.output.progress)
         st = self.stats
+        self.threads = ThreadChooser(requested())
         t0 = wall.perf_counter()
         steps0 = m.steps
         status = "completed"
@@ -205,7 +257,9 @@ class Simulation:
                 self._outputs(first=True)
             max_steps = m.case.time.max_steps or math.inf
             while m.time < end - 1e-12 * end and m.steps < max_steps:
+                ts = wall.perf_counter()
                 info = m.step()
+                self.threads.step_done(wall.perf_counter() - ts)
                 st["dt_min"] = min(st["dt_min"], info.dt)
                 st["dt_max"] = max(st["dt_max"], info.dt)
                 st["limit_steps"][info.limit] = st["limit_steps"].get(info.limit, 0) + 1
@@ -224,7 +278,13 @@ class Simulation:
         except BlowUp as e:
             status, message = "blew_up", str(e)
             log.error("blow-up: %s", e)
-            log.error("the last good checkpoint is kept in %s", self.out / "checkpoints")
+            kept = list_checkpoints(self.out / "checkpoints")
+            if kept:
+                log.error("the last good checkpoint is kept: %s (`wcmps restart` goes on "
+                          "from it)", kept[-1][1])
+            else:
+                log.error("no checkpoint had been written yet (output.checkpoint_interval = "
+                          "%s): nothing to restart from", m.case.output.checkpoint_interval)
         finally:
             progress.close()
             st["wall_time_s"] += wall.perf_counter() - t0
@@ -246,10 +306,14 @@ class Simulation:
         log.info("relaxation: %g s of physical time from the initial lattice, then u = 0, t = 0",
                  duration)
         progress = Progress(duration, m.case.output.progress, "relaxation: ")
-        t0 = wall.perf_counter()
+        t0 = last = wall.perf_counter()
 
         def report(model: Model) -> None:
-            el = wall.perf_counter() - t0
+            nonlocal last
+            now = wall.perf_counter()
+            self.threads.step_done(now - last)
+            last = now
+            el = now - t0
             rate = model.steps / el if el > 0 else 0.0
             progress.update(model.time, rate, model.dt)
 
@@ -292,4 +356,22 @@ class Simulation:
             "particles_removed": m.removed,
             "n0": m.n0, "lambda_over_l0sq": m.lattice.lam / m.l0**2, "eta_max": m.eta_max(),
             "kinetic_energy": m.kinetic_energy(),
+            "threads": self.threads.report() if self.threads else None,
         } | ({"relaxation": st["relaxation"]} if "relaxation" in st else {})
+
+
+def _check_particle_set(case, attrs: dict, path: Path) -> None:
+    """A restart continues the saved particles: a case whose fills, spacing, walls or
+    densities differ from the checkpoint's would join them to another n0, λ and wall set."""
+    saved = attrs.get("particle_set")
+    if saved is None:
+        log.warning("%s carries no particle-set fingerprint (an older format): not checked",
+                    path.name)
+        return
+    now = particle_set(case)
+    changed = sorted(k for k in set(saved) | set(now) if saved.get(k) != now.get(k))
+    if changed:
+        k = changed[0]
+        raise CaseError(str(path), k, f"the checkpoint's particle set has {k} = "
+                        f"{saved.get(k)!r}, the case now {now.get(k)!r}; a restart can change "
+                        "time.end, outputs and physics, not the particles (start a new run)")

@@ -19,6 +19,8 @@ def by_geometry(factory):
     ``periodic``, which choose the copy) and their docstring."""
     copies = {(d, w): factory(d, w) for d in (2, 3) for w in (False, True)}
     first = copies[2, False].py_func
+    for key, c in copies.items():  # where a compiling child process finds each copy
+        c.py_func._wcmps_origin = (factory.__module__, first.__name__, key)
     params = list(inspect.signature(first).parameters)
     at_dim, at_periodic = params.index("dim"), params.index("periodic")
 

@@ -188,9 +188,8 @@ def _density_rows(xs, rho0, kind, start, nbr, re, n0, n0_eos, beta, c0, p_min, p
         s = 0.0
         for k in range(start[i], start[i + 1]):
             rx, ry, rz = pair_vector(xs, i, nbr[k], dim, box, periodic, wrap)
-            r2 = rx * rx + ry * ry + rz * rz
-            if r2 < re2:
-                s += weight(math.sqrt(r2), re)
+            # W(r_e) = 0: a listed pair beyond r_e adds an exact zero, without a branch
+            s += weight(math.sqrt(min(rx * rx + ry * ry + rz * rz, re2)), re)
         s += n_const[i]
         n[i] = s
         if kind[i] == FLUID or (wall_eos and kind[i] == WALL):

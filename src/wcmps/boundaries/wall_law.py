@@ -132,6 +132,10 @@ def apply_wall_law(x, u, rho, eta, kind, phase, start, nbr, re, n0, lam, dim, bo
         y, nx, ny, nz = nearest_surface(x, i, dim, tanks, tank_open, boxes, segs)
         if not y < l0:
             continue
+        # [C] On the surface itself (y = 0: the guard puts particles back onto it) the laws
+        # divide by y; as y → 0 their stress removes the whole tangential speed in one step
+        # (the cap below), which y = 1e-6 l0 reaches as well without the division by zero.
+        y = max(y, 1e-6 * l0)
         hits[i] = 1
         # The wall viscous terms exactly as the predictor added them (stepping._predictor_rows).
         eta_wall = wall_visc * eta[i]

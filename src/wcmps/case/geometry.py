@@ -8,6 +8,8 @@ fluid particles. Boundary particles are lattice points inside a solid within
 
 from __future__ import annotations
 
+import math
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,7 +17,166 @@ import numpy as np
 from ..boundaries.motion import Kinematics
 from ..errors import CaseError
 from ..particles import DUMMY, FLUID, SEDIMENT, WALL, WATER
-from .schema import Case, FluidBox, Polyline, Tank, WallBox
+from ..stepping import time_step
+from .schema import MAX_STEPS, MEMORY_SHARE, Case, FluidBox, Polyline, Tank, WallBox
+
+# The size check (numerics.allow_large), from the case alone, before anything is allocated.
+# A particle holds its arrays, scratch and collision sub-list (measured: 240 B in 2D, 320 B
+# in 3D) and 4 B per slot of the padded neighbour list (1.125 x its most neighbours + 4 slots,
+# neighbors._slots); a rebuild's copies raise the peak by about half (peak RSS 1.46 x
+# Model.bytes_per_particle at 850,000 particles in 2D).
+_PARTICLE_BYTES = 320.0
+_PEAK = 1.5
+# While a box is filled each lattice point of its bounding box holds its coordinates in the
+# meshgrid and stacked, the per-face depths and a few masks (_lattice, solid_depth).
+_POINT_BYTES_PER_DIM, _POINT_BYTES = 24.0, 32.0
+# A neighbour-search cell: its start in the sort and the sort's copy (int64), for the list's
+# grid and the eos_copy dummies' own.
+_CELL_BYTES = 32.0
+# Past these no flag helps: neighbour indices are uint32, and beyond 2^50 steps t + Δt
+# loses Δt to rounding.
+_MOST_PARTICLES = 2.0**32
+_MOST_STEPS = 2.0**50
+
+
+@dataclass
+class Size:
+    """What a case needs (``estimate``): particles, peak bytes, steps of the first Δt."""
+
+    particles: float
+    bytes: float
+    biggest: str  # the key of the largest share of the memory
+    steps: float
+    dt: float
+    dt_limit: str
+
+
+def _cells(lo, hi, l0) -> float:
+    """Lattice points in a box, as a float (inf rather than an overflow)."""
+    return math.prod(max(0.0, (b - a) / l0) for a, b in zip(lo, hi))
+
+
+def _shares(case: Case):
+    """(key, particles, lattice points filled) of each fill and wall; in Python floats,
+    which overflow to inf without a warning."""
+    l0 = case.particles.l0
+    t = case.particles.boundary_layers * l0
+
+    def bounds(pts, pad=0.0):
+        return [min(c) - pad for c in zip(*pts)], [max(c) + pad for c in zip(*pts)]
+
+    for k, f in enumerate(case.fluid):
+        if isinstance(f, FluidBox):
+            n = _cells(f.min, f.max, l0)
+            yield f"fluid[{k}]", n, n
+        else:
+            v = f.vertices
+            area = 0.5 * abs(sum(v[j - 1][0] * v[j][1] - v[j][0] * v[j - 1][1]
+                                 for j in range(len(v))))
+            yield f"fluid[{k}]", area / l0 / l0, _cells(*bounds(v), l0)
+    for k, w in enumerate(case.walls):
+        if isinstance(w, Polyline):
+            p = w.points
+            length = sum(math.dist(p[j - 1], p[j]) for j in range(1, len(p)))
+            yield f"walls[{k}]", (length + 2 * t) / l0 * (t / l0), _cells(*bounds(p, t), l0)
+        elif isinstance(w, Tank):
+            hi = [b + t for b in w.max]
+            if w.open_top:
+                hi[-1] = w.max[-1]
+            box = _cells([a - t for a in w.min], hi, l0)
+            yield f"walls[{k}]", _shell(box, _cells(w.min, w.max, l0)), box
+        else:
+            box = _cells(w.min, w.max, l0)
+            inner = _cells([a + t for a in w.min], [b - t for b in w.max], l0)
+            yield f"walls[{k}]", _shell(box, inner), box
+
+
+def _shell(box: float, inner: float) -> float:
+    return box - inner if box < math.inf else box  # inf - inf would be NaN
+
+
+def estimate(case: Case) -> Size:
+    """Particles, peak memory and steps of a case, from its volumes and its first Δt."""
+    pc, dim, ph, tm = case.particles, case.dim, case.physics, case.time
+    l0 = pc.l0
+    reach = pc.re_over_l0 + case.numerics.neighbor_skin  # (r_e + skin) / l0
+    ball = math.pi * reach * reach if dim == 2 else 4.0 / 3.0 * math.pi * reach * reach * reach
+    per_particle = _PEAK * (_PARTICLE_BYTES + 4.0 * (1.125 * ball + 4.0))
+    per_point = _POINT_BYTES_PER_DIM * dim + _POINT_BYTES
+    parts = list(_shares(case)) or [("fluid", 0.0, 0.0)]
+    particles = sum(n for _, n, _ in parts)
+    held = {key: n * per_particle for key, n, _ in parts}
+    filling = {key: points * per_point for key, _, points in parts}  # one box at a time
+    cell = 0.5 * reach * l0
+    grid = _CELL_BYTES * math.prod(
+        (b - a) / cell + 1.0 for a, b in zip(case.domain.min, case.domain.max))
+    top = max(sum(held.values()), max(filling.values()))
+    biggest = ("domain" if grid >= top else max(held, key=held.get)
+               if sum(held.values()) >= max(filling.values()) else max(filling, key=filling.get))
+    # The first Δt (§15) as the model takes it: fluid at its initial speed, the largest
+    # viscosity of the phases present at rest plus the artificial share, the lightest phase.
+    # At rest the Bingham term tends to τ_y m / 2 (§9.4); Herschel–Bulkley and μ(I) are
+    # taken at their cap.
+    water = case.materials.water
+    sed = case.materials.sediment
+    phases = {f.phase for f in case.fluid} or {"water"}
+    eta = water.viscosity
+    if water.rheology == "bingham":
+        eta = min(water.eta_max, eta + 0.5 * water.yield_stress * water.regularization_m)
+    elif water.rheology == "herschel_bulkley":
+        eta = water.eta_max
+    rho = [water.density] if "water" in phases else []
+    if "sediment" in phases:
+        eta = max(eta, sed.eta_max)
+        rho.append(sed.saturated_density(water.density))
+    eta += water.density * ph.artificial_viscosity * ph.c0 * l0
+    u0 = max([math.hypot(*f.velocity) for f in case.fluid if f.velocity] + [0.0])
+    dt, limit = time_step(l0, ph.c0, u0, min(rho), eta, dim, tm.cfl, tm.visc_number, tm.dt_max)
+    cap = tm.max_steps or math.inf
+    steps = sum(min(t / dt if dt > 0 else math.inf if t > 0 else 0.0, cap)
+                for t in (tm.relaxation, tm.end))
+    return Size(particles=particles, bytes=top + grid, biggest=biggest, steps=steps, dt=dt,
+                dt_limit=limit)
+
+
+def total_memory() -> float:
+    """Physical memory of the machine (bytes); inf where the system does not say."""
+    try:
+        return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):
+        return math.inf
+
+
+def _gib(b: float) -> str:
+    return f"{b / 2**30:.3g} GiB"
+
+
+def check_size(case: Case, file: str = "<case>") -> Size:
+    """Refuses a case too large for this machine or too long to run, unless
+    numerics.allow_large, and one past what the code can index at all."""
+    s = estimate(case)
+    l0 = case.particles.l0
+    anyway = "numerics.allow_large = true or --allow-large goes ahead anyway"
+    steps_key = "time.relaxation" if case.time.relaxation > case.time.end else "time.end"
+    steps_text = (f"about {s.steps:.3g} steps of the first Δt = {s.dt:.3g} s ({s.dt_limit} "
+                  f"limit) for relaxation + end = {case.time.relaxation + case.time.end:g} s")
+    if not case.numerics.allow_large:
+        ram = total_memory()
+        if s.bytes > MEMORY_SHARE * ram:
+            raise CaseError(file, s.biggest, f"expected a case that fits in memory: about "
+                            f"{s.particles:.3g} particles at l0 = {l0:g} m need about "
+                            f"{_gib(s.bytes)}, more than {MEMORY_SHARE:.0%} of this machine's "
+                            f"{_gib(ram)}; {anyway}")
+        if s.steps > MAX_STEPS:
+            raise CaseError(file, steps_key, f"expected at most {MAX_STEPS:.0e} steps: "
+                            f"{steps_text}; time.max_steps caps them, {anyway}")
+    if s.particles >= _MOST_PARTICLES:
+        raise CaseError(file, s.biggest, f"expected fewer than 2^32 particles (neighbour "
+                        f"indices are 32-bit), got about {s.particles:.3g} at l0 = {l0:g} m")
+    if s.steps > _MOST_STEPS:
+        raise CaseError(file, steps_key, f"expected at most 2^50 steps (t + Δt stalls in "
+                        f"float64 beyond), got {steps_text}")
+    return s
 
 
 def _lattice(anchor, lo, hi, l0):
@@ -115,6 +276,7 @@ def _wall_candidates(wall, l0, thickness):
 
 def build_particles(case: Case, file: str = "<case>") -> Built:
     """Fill fluid regions and wall layers; check that everything lies inside the domain."""
+    check_size(case, file)
     l0 = case.particles.l0
     layers = case.particles.boundary_layers
     thickness = layers * l0
@@ -136,6 +298,9 @@ def build_particles(case: Case, file: str = "<case>") -> Built:
         d = solid_depth(w, pts, thickness)
         keep = (d > 0) & (d < thickness + 1e-9 * l0)
         pts, d = pts[keep], d[keep]
+        if len(pts) == 0:
+            raise CaseError(file, f"walls[{k}]", f"expected a solid at least l0 = {l0:g} thick; "
+                            "it holds no lattice point")
         check_inside(pts, f"walls[{k}]")
         if w.motion is not None:
             _check_travel(case, k, pts, dlo, dhi, file)
@@ -160,8 +325,11 @@ def build_particles(case: Case, file: str = "<case>") -> Built:
             pts = pts[_inside_polygon(pts, v)]
         if len(pts) == 0:
             raise CaseError(file, f"fluid[{k}]", f"expected a region at least l0 = {l0} wide")
-        for w in case.walls:
+        for j, w in enumerate(case.walls):
             pts = pts[solid_depth(w, pts, thickness) <= 0]
+            if len(pts) == 0:
+                raise CaseError(file, f"fluid[{k}]", f"expected fluid outside the walls; all of "
+                                f"it lies inside walls[{j}] or the walls before it")
         check_inside(pts, f"fluid[{k}]")
         # A later fill cuts its region out of the earlier ones (e.g. a bed inside a pool).
         for j in range(len(fluid_x)):
@@ -199,7 +367,7 @@ def _check_travel(case: Case, k: int, pts, dlo, dhi, file: str) -> None:
     end = case.time.end
     shift = Kinematics(case.walls[k].motion, case.dim).displacement(end)[: case.dim]
     moved = pts + np.where(case.domain.periodic, 0.0, shift)
-    out = np.any((moved < dlo) | (moved > dhi), axis=1)
+    out = ~np.all((moved >= dlo) & (moved <= dhi), axis=1)  # an overflow to inf/NaN too
     if out.any():
         raise CaseError(file, f"walls[{k}].motion", f"expected the wall to stay inside the "
                         f"domain {dlo.tolist()}..{dhi.tolist()}; by t = {end:g} s it has moved "

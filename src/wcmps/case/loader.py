@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import codecs
 import difflib
+import re
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -46,6 +48,10 @@ def _format(err: dict) -> tuple[str | None, str]:
     loc = tuple(err["loc"])
     key = _dotted(loc) or None
     kind = err["type"]
+    cause = (err.get("ctx") or {}).get("error")
+    if isinstance(cause, schema.Invalid):
+        sub = cause.key if cause.key.startswith("[") or not key else "." + cause.key
+        return (key or "") + sub, str(cause)
     if kind == "extra_forbidden":
         return key, "unknown key" + _suggest(str(loc[-1]))
     if kind == "missing":
@@ -55,30 +61,49 @@ def _format(err: dict) -> tuple[str | None, str]:
         msg = msg[len("Value error, "):]
     got = err.get("input")
     if kind != "value_error" and not isinstance(got, (dict, list)) and got is not None:
-        msg += f", got {got!r}"
+        text = repr(got)
+        msg += f", got {text if len(text) <= 60 else text[:57] + '...'}"
     return key, "expected: " + msg[0].lower() + msg[1:] if kind != "value_error" else msg
 
 
-def case_from_dict(data: dict[str, Any], file: str = "<case>") -> Case:
+def case_from_dict(data: dict[str, Any], file: str = "<case>",
+                   overrides: list[str] | tuple[str, ...] = ()) -> Case:
+    """``overrides``: the ``--set`` texts applied to ``data``; an error in a key one of them
+    wrote names that override instead of the file."""
     try:
         return Case.model_validate(data)
     except ValidationError as e:
         # An unknown key usually explains a "missing" one (a typo): report it first.
         errs = sorted(e.errors(), key=lambda er: er["type"] != "extra_forbidden")
         key, expected = _format(errs[0])
-        raise CaseError(file, key, expected) from None
+        raise CaseError(_source(file, key, overrides), key, expected) from None
+
+
+def _source(file: str, key: str | None, overrides) -> str:
+    flat = re.sub(r"\[(\d+)\]", r".\1", key or "")
+    for text in reversed(overrides):  # the last one written wins
+        path = ".".join(_path_of(text))
+        if flat and (flat == path or flat.startswith(path + ".")):
+            return f"--set {text}"
+    return file
+
+
+def _path_of(text: str) -> list[str]:
+    return [k.strip() for k in text.split("=", 1)[0].split(".")]
 
 
 def parse_override(text: str) -> tuple[list[str], Any]:
     """``section.key=value``; the value is read as TOML (numbers, arrays, strings, bools)."""
     if "=" not in text:
         raise CaseError("--set", text, "expected section.key=value")
-    path, raw = text.split("=", 1)
+    raw = text.split("=", 1)[1]
     try:
         value = tomllib.loads(f"v = {raw}")["v"]
     except tomllib.TOMLDecodeError:
         value = raw
-    return path.strip().split("."), value
+    except RecursionError:
+        raise CaseError("--set", text, "expected a value nested less deeply") from None
+    return _path_of(text), value
 
 
 def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
@@ -106,16 +131,31 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
 
 def load_case(path: str | Path, overrides: list[str] | None = None) -> Case:
     path = Path(path)
+    overrides = list(overrides or [])
+    data = apply_overrides(read_toml(path), overrides)
+    return case_from_dict(data, str(path), overrides)
+
+
+def read_toml(path: Path) -> dict[str, Any]:
     try:
-        text = path.read_text()
+        raw = path.read_bytes()
     except OSError as e:
         raise CaseError(str(path), None, f"cannot read the file ({e.strerror})") from None
+    # Some editors start UTF-8 files with a byte-order mark, which TOML does not allow.
+    raw = raw.removeprefix(codecs.BOM_UTF8)
     try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = raw.count(b"\n", 0, e.start) + 1
+        raise CaseError(str(path), None, f"expected UTF-8 text; byte 0x{raw[e.start]:02x} on "
+                        f"line {line} is not") from None
+    try:
+        return tomllib.loads(text)
+    except ValueError as e:  # TOMLDecodeError, and any value tomllib cannot convert
         raise CaseError(str(path), None, f"TOML syntax error: {e}") from None
-    data = apply_overrides(data, overrides or [])
-    return case_from_dict(data, str(path))
+    except RecursionError:
+        raise CaseError(str(path), None, "TOML syntax error: arrays or tables nested too "
+                        "deeply") from None
 
 
 def dump_case(case: Case) -> str:

@@ -9,11 +9,40 @@ from __future__ import annotations
 import math
 from typing import Annotated, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, model_validator
+from pydantic import (AllowInfNan, BaseModel, ConfigDict, Discriminator, Field, Strict, Tag,
+                      model_validator)
 
-PositiveFloat = Annotated[float, Field(gt=0)]
-NonNegFloat = Annotated[float, Field(ge=0)]
-Vec = list[float]
+# Numbers are strict, so that `true` is not read as 1 nor "3" as 3 (an integer is a float),
+# and finite: NaN or inf would reach the lattice and the equations. Flags are strict too.
+Float = Annotated[float, Strict(), AllowInfNan(False)]
+Int = Annotated[int, Strict()]
+Bool = Annotated[bool, Strict()]  # not 1 nor "yes"
+PositiveFloat = Annotated[Float, Field(gt=0)]
+NonNegFloat = Annotated[Float, Field(ge=0)]
+Vec = list[Float]
+
+# Size limits of a case (geometry.check_size), past which numerics.allow_large must be set:
+# the particle arrays may take this share of the machine's memory, and a run this many steps.
+MEMORY_SHARE = 0.8
+MAX_STEPS = 10**8
+# Domain coordinates stay within this many l0 of the origin: float64 positions there still
+# resolve about 2e-8 l0, and the neighbour-search grid's cell counts stay small integers.
+MAX_COORDINATE_L0 = 1e8
+
+
+class Invalid(ValueError):
+    """A value error about ``key`` (relative to the model that raises it), reported as
+    ``key '<model path>.<key>'`` (loader._format)."""
+
+    def __init__(self, key: str, message: str):
+        super().__init__(message)
+        self.key = key
+
+
+def _ordered(lo: list[float], hi: list[float]) -> None:
+    if any(b <= a for a, b in zip(lo, hi)):
+        raise Invalid("max", f"expected max > min along every axis, got min = {lo} and "
+                      f"max = {hi}")
 
 
 class Model(BaseModel):
@@ -33,9 +62,10 @@ class Domain(Model):
     Its length gives the dimension (2 or 3). A particle leaving it stops the run.
     """
 
-    min: Vec = Field(description="Lower corner [x, y] or [x, y, z] (m).")
+    min: Vec = Field(description="Lower corner [x, y] or [x, y, z] (m); the corners lie "
+                     f"within {MAX_COORDINATE_L0:.0e} l0 of the origin.")
     max: Vec = Field(description="Upper corner (m).")
-    periodic: list[bool] | None = Field(
+    periodic: list[Bool] | None = Field(
         None, description="Per axis: periodic direction (default: none)."
     )
 
@@ -43,12 +73,11 @@ class Domain(Model):
     def _check(self) -> "Domain":
         if len(self.min) not in (2, 3) or len(self.max) != len(self.min):
             raise ValueError("min and max must both have 2 or 3 components")
-        if any(b <= a for a, b in zip(self.min, self.max)):
-            raise ValueError("max must exceed min along every axis")
+        _ordered(self.min, self.max)
         if self.periodic is None:
             self.periodic = [False] * len(self.min)
         elif len(self.periodic) != len(self.min):
-            raise ValueError("periodic needs one flag per axis")
+            raise Invalid("periodic", f"expected one flag per axis ({len(self.min)})")
         return self
 
     @property
@@ -63,10 +92,10 @@ class ParticlesCfg(Model):
     re_over_l0: PositiveFloat | None = Field(
         None, description="Kernel radius r_e / l0 [F/C]; default 4.0 in 2D, 3.2 in 3D."
     )
-    n0_correction: Annotated[float, Field(gt=0.8, lt=1.2)] = Field(
+    n0_correction: Annotated[Float, Field(gt=0.8, lt=1.2)] = Field(
         1.0, description="Factor on n0 in the EOS [F]; 0.99 adds a small background pressure."
     )
-    boundary_layers: Annotated[int, Field(ge=1)] | None = Field(
+    boundary_layers: Annotated[Int, Field(ge=1)] | None = Field(
         None, description="Wall + dummy layers; default ceil(r_e / l0) (method.md §13.1)."
     )
 
@@ -97,7 +126,7 @@ class Material(Model):
     @model_validator(mode="after")
     def _check(self) -> "Material":
         if self.rheology != "newtonian" and self.eta_max is None:
-            raise ValueError("eta_max is required for a yield-stress rheology (method.md §9.5)")
+            raise Invalid("eta_max", "required for a yield-stress rheology (method.md §9.5)")
         return self
 
 
@@ -106,7 +135,7 @@ class Sediment(Model):
     (method.md §3, §9). Without water in a column it behaves as dry grains (§9.2)."""
 
     grain_density: PositiveFloat = Field(2650.0, description="ρ_grain of the grains (kg/m³).")
-    packing: Annotated[float, Field(gt=0, lt=1)] = Field(
+    packing: Annotated[Float, Field(gt=0, lt=1)] = Field(
         0.6, description="Solid volume fraction φ of the bed: ρ_sat = φ ρ_grain + (1 − φ) ρ_w (§3)."
     )
     pore_fluid: Literal["water", "air"] = Field(
@@ -125,14 +154,14 @@ class Sediment(Model):
     eta_max: PositiveFloat = Field(
         description="Viscosity cap η_max (Pa·s) (§9.5); sets the viscous Δt limit."
     )
-    dilute_weakening: bool = Field(
+    dilute_weakening: Bool = Field(
         True, description="Scale the friction angles by (C − 0.25)/0.75 at dilute interfaces (§9.6)."
     )
 
     @model_validator(mode="after")
     def _check(self) -> "Sediment":
         if self.mu2 < self.mu1:
-            raise ValueError("mu2 must be at least mu1")
+            raise Invalid("mu2", f"expected at least mu1 = {self.mu1}, got {self.mu2}")
         return self
 
     def saturated_density(self, water_density: float) -> float:
@@ -157,14 +186,16 @@ class Physics(Model):
         0.0, description="[C] Gravity grows as (1 − cos(π t/T))/2 over this time T (s), so that "
         "a fluid at rest on the initial lattice is loaded without an acoustic shock; 0 = off."
     )
-    alpha: Annotated[float, Field(ge=0, le=1)] = Field(
+    alpha: Annotated[Float, Field(ge=0, le=1)] = Field(
         0.5, description="Share of the pressure gradient taken in the corrector (§6)."
     )
-    beta: Annotated[float, Field(gt=0, lt=1)] = Field(
+    beta: Annotated[Float, Field(gt=0, lt=1)] = Field(
         0.94, description="Free surface where n < β n0: p = 0 (§5)."
     )
-    p_min: float = Field(0.0, description="Lower pressure clip (Pa) (§5).")
-    p_max: float = Field(math.inf, description="Upper pressure clip (Pa) (§5).")
+    p_min: Float = Field(0.0, description="Lower pressure clip (Pa) (§5).")
+    p_max: Annotated[float, Strict()] = Field(
+        math.inf, description="Upper pressure clip (Pa) (§5); inf = none."
+    )
     artificial_viscosity: NonNegFloat = Field(
         0.002,
         description="[C] Extra kinematic viscosity ν_art = value · c0 · l0 between fluid "
@@ -229,8 +260,8 @@ class Physics(Model):
 
     @model_validator(mode="after")
     def _check(self) -> "Physics":
-        if self.p_max <= self.p_min:
-            raise ValueError("p_max must exceed p_min")
+        if not self.p_max > self.p_min:  # NaN too
+            raise Invalid("p_max", f"expected p_max > p_min = {self.p_min}, got {self.p_max}")
         return self
 
 
@@ -247,8 +278,8 @@ class TimeCfg(Model):
     """[time] Time control (method.md §15)."""
 
     end: PositiveFloat = Field(description="Physical end time (s).")
-    cfl: Annotated[float, Field(gt=0, le=1)] = Field(0.2, description="C_cfl of the acoustic limit.")
-    visc_number: Annotated[float, Field(gt=0, le=1)] = Field(
+    cfl: Annotated[Float, Field(gt=0, le=1)] = Field(0.2, description="C_cfl of the acoustic limit.")
+    visc_number: Annotated[Float, Field(gt=0, le=1)] = Field(
         0.25, description="C_visc of the viscous limit."
     )
     dt_max: PositiveFloat | None = Field(None, description="Optional upper bound on Δt (s).")
@@ -258,7 +289,7 @@ class TimeCfg(Model):
         "lattice (its free-surface layers do for about a second); then velocities are set to "
         "0 and the clock to 0, and the run and its outputs start. 0 = off."
     )
-    max_steps: Annotated[int, Field(ge=1)] | None = Field(
+    max_steps: Annotated[Int, Field(ge=1)] | None = Field(
         None, description="Stop after this many steps even before `end`, and the relaxation "
         "after as many (smoke tests, timing)."
     )
@@ -273,14 +304,31 @@ class FluidBox(Model):
     phase: Literal["water", "sediment"] = "water"
     velocity: Vec | None = Field(None, description="Initial velocity (m/s); default at rest.")
 
+    @model_validator(mode="after")
+    def _check(self) -> "FluidBox":
+        _ordered(self.min, self.max)
+        return self
+
 
 class FluidPolygon(Model):
     """A 2D polygon of fluid: lattice points inside the polygon."""
 
     shape: Literal["polygon"] = "polygon"
-    vertices: list[Vec]
+    vertices: list[Vec] = Field(min_length=3)
     phase: Literal["water", "sediment"] = "water"
     velocity: Vec | None = None
+
+    @model_validator(mode="after")
+    def _check(self) -> "FluidPolygon":
+        if any(len(v) != 2 for v in self.vertices):
+            return self  # Case reports the dimension
+        x, y = [v[0] for v in self.vertices], [v[1] for v in self.vertices]
+        area = 0.5 * abs(sum(x[k - 1] * y[k] - x[k] * y[k - 1] for k in range(len(x))))
+        # relative to its bounding box: collinear vertices leave only rounding
+        if not area > 1e-9 * (max(x) - min(x)) * (max(y) - min(y)):
+            raise Invalid("vertices", "expected a polygon that encloses an area; its vertices "
+                          "lie on a line")
+        return self
 
 
 def _shape_of(v) -> str:
@@ -334,8 +382,13 @@ class Tank(Model):
     type: Literal["tank"] = "tank"
     min: Vec
     max: Vec
-    open_top: bool = True
+    open_top: Bool = True
     motion: WallMotion | None = _motion_field()
+
+    @model_validator(mode="after")
+    def _check(self) -> "Tank":
+        _ordered(self.min, self.max)
+        return self
 
 
 class WallBox(Model):
@@ -346,16 +399,29 @@ class WallBox(Model):
     max: Vec
     motion: WallMotion | None = _motion_field()
 
+    @model_validator(mode="after")
+    def _check(self) -> "WallBox":
+        _ordered(self.min, self.max)
+        return self
+
 
 class Polyline(Model):
     """2D wall along a polyline, solid on one side, boundary_layers thick."""
 
     type: Literal["polyline"] = "polyline"
-    points: list[Vec]
+    points: list[Vec] = Field(min_length=2)
     side: Literal["left", "right"] = Field(
         "right", description="Solid side, looking along the polyline."
     )
     motion: WallMotion | None = _motion_field()
+
+    @model_validator(mode="after")
+    def _check(self) -> "Polyline":
+        for k in range(1, len(self.points)):
+            if self.points[k] == self.points[k - 1]:  # no direction, so no solid side
+                raise Invalid(f"points[{k}]", f"expected a point other than the one before, "
+                              f"got {self.points[k]} twice")
+        return self
 
 
 Wall = Annotated[Union[Tank, WallBox, Polyline], Field(discriminator="type")]
@@ -373,9 +439,9 @@ class LevelProbe(Model):
     divided by the band's cross-section (spray above the surface hardly counts)."""
 
     name: str
-    x: float
-    y: float = Field(0.0, description="Second horizontal coordinate of the line (3D only).")
-    floor: float = 0.0
+    x: Float
+    y: Float = Field(0.0, description="Second horizontal coordinate of the line (3D only).")
+    floor: Float = 0.0
     method: Literal["volume", "top"] = Field(
         "volume", description="volume: fluid volume in the band / band cross-section; top: "
         "highest fluid particle in the band + l0/2 (for still water)."
@@ -387,8 +453,8 @@ class BedProbe(Model):
     ``half_width`` of x (default l0), + l0/2 (method.md §3, §8.2)."""
 
     name: str
-    x: float
-    y: float = Field(0.0, description="Second horizontal coordinate of the line (3D only).")
+    x: Float
+    y: Float = Field(0.0, description="Second horizontal coordinate of the line (3D only).")
     half_width: PositiveFloat | None = Field(None, description="Half-width of the band (m).")
 
 
@@ -397,32 +463,32 @@ class Output(Model):
 
     vtk_interval: PositiveFloat | None = Field(None, description="VTK snapshot interval (s).")
     checkpoint_interval: PositiveFloat | None = Field(None, description="Checkpoint interval (s).")
-    keep_checkpoints: Annotated[int, Field(ge=1)] = Field(3, description="Checkpoints kept.")
+    keep_checkpoints: Annotated[Int, Field(ge=1)] = Field(3, description="Checkpoints kept.")
     probe_interval: PositiveFloat | None = Field(
         None, description="Probe sampling interval (s); default every step."
     )
     pressure_probes: list[PressureProbe] = Field(default_factory=list)
     level_probes: list[LevelProbe] = Field(default_factory=list)
     bed_probes: list[BedProbe] = Field(default_factory=list)
-    front: bool = Field(False, description="Record the leading-edge x of the water (of the "
+    front: Bool = Field(False, description="Record the leading-edge x of the water (of the "
                         "sediment without water).")
-    energy: bool = Field(False, description="Record the fluid kinetic energy (J, per m in 2D).")
-    phase_speeds: bool = Field(False, description="Record the largest speed of each phase.")
-    progress: bool = Field(True, description="Progress bar on the terminal.")
+    energy: Bool = Field(False, description="Record the fluid kinetic energy (J, per m in 2D).")
+    phase_speeds: Bool = Field(False, description="Record the largest speed of each phase.")
+    progress: Bool = Field(True, description="Progress bar on the terminal.")
 
 
 class Numerics(Model):
     """[numerics] Implementation parameters that do not change the discrete equations."""
 
-    neighbor_skin: Annotated[float, Field(gt=0, le=2)] = Field(
+    neighbor_skin: Annotated[Float, Field(gt=0, le=2)] = Field(
         0.3, description="Neighbour-list skin / l0; the list is rebuilt after skin/2 of motion."
     )
-    collision_distance: Annotated[float, Field(ge=0, lt=1)] = Field(
+    collision_distance: Annotated[Float, Field(ge=0, lt=1)] = Field(
         0.8, description="[C] Collision model: fluid pairs closer than this x l0 that approach "
         "exchange normal momentum; with the artificial viscosity it keeps still water still "
         "(docs/validation.md). 0 = off, the method as written."
     )
-    collision_restitution: Annotated[float, Field(ge=0, le=1)] = Field(
+    collision_restitution: Annotated[Float, Field(ge=0, le=1)] = Field(
         0.2, description="Restitution coefficient of the collision model."
     )
     escaped: Literal["stop", "remove"] = Field(
@@ -430,8 +496,18 @@ class Numerics(Model):
         description="A fluid particle leaving the domain stops the run as a blow-up, or is "
         "removed (counted in summary.json: particles_removed), e.g. for spray in dam breaks.",
     )
-    speed_limit_factor: Annotated[float, Field(gt=0)] = Field(
+    speed_limit_factor: Annotated[Float, Field(gt=0)] = Field(
         1.0, description="Blow-up when max|u| exceeds this x c0."
+    )
+    allow_large: Bool = Field(
+        False, description=f"Build and run a case past the size check, which refuses one whose "
+        f"particle arrays would take more than {MEMORY_SHARE:.0%} of the machine's memory (about "
+        "(336 + 4.5 x the neighbours within r_e + skin) x 1.5 bytes per particle, counted from "
+        "the fill and wall volumes / l0^D before anything is allocated, with the lattice of each "
+        "fill and wall box and the search cells of the domain) or more than "
+        f"{MAX_STEPS:.0e} steps ((relaxation + end) / the first Δt, each capped by max_steps); "
+        "`--allow-large` on the command line sets it. Even then at most 2^32 particles (32-bit "
+        "neighbour indices) and 2^50 steps (beyond that t + Δt stalls in float64)."
     )
 
 
@@ -462,32 +538,40 @@ class Case(Model):
             p.re_over_l0 = 4.0 if dim == 2 else 3.2
         if p.boundary_layers is None:
             p.boundary_layers = int(math.ceil(p.re_over_l0 - 1e-9))
-        if len(self.physics.gravity) != dim:
-            raise ValueError(f"physics.gravity must have {dim} components")
+        for key, corner in (("domain.min", self.domain.min), ("domain.max", self.domain.max)):
+            far = max(abs(c) for c in corner)
+            if far > MAX_COORDINATE_L0 * p.l0:
+                raise Invalid(key, f"expected coordinates within {MAX_COORDINATE_L0:.0e} l0 = "
+                              f"{MAX_COORDINATE_L0 * p.l0:g} m of the origin, got {far:g} m")
+        _dims("physics.gravity", self.physics.gravity, dim)
         for k, f in enumerate(self.fluid):
-            pts = [f.min, f.max] if isinstance(f, FluidBox) else f.vertices
             if isinstance(f, FluidPolygon) and dim != 2:
-                raise ValueError(f"fluid[{k}]: polygons are 2D only")
-            if any(len(v) != dim for v in pts) or (f.velocity is not None and len(f.velocity) != dim):
-                raise ValueError(f"fluid[{k}]: vectors must have {dim} components")
+                raise Invalid(f"fluid[{k}]", "expected a box: polygons are 2D only")
+            named = ([("min", f.min), ("max", f.max)] if isinstance(f, FluidBox) else
+                     [(f"vertices[{j}]", v) for j, v in enumerate(f.vertices)])
+            for name, v in named + [("velocity", f.velocity)]:
+                _dims(f"fluid[{k}].{name}", v, dim)
             if f.phase == "sediment" and self.materials.sediment is None:
-                raise ValueError(f"fluid[{k}] is sediment: materials.sediment is required")
+                raise Invalid(f"fluid[{k}].phase", "a sediment fill: materials.sediment is "
+                              "required")
         for k, w in enumerate(self.walls):
-            pts = w.points if isinstance(w, Polyline) else [w.min, w.max]
             if isinstance(w, Polyline) and dim != 2:
-                raise ValueError(f"walls[{k}]: polylines are 2D only")
-            if any(len(v) != dim for v in pts):
-                raise ValueError(f"walls[{k}]: vectors must have {dim} components")
+                raise Invalid(f"walls[{k}]", "expected a tank or box: polylines are 2D only")
+            named = ([(f"points[{j}]", v) for j, v in enumerate(w.points)]
+                     if isinstance(w, Polyline) else [("min", w.min), ("max", w.max)])
+            for name, v in named:
+                _dims(f"walls[{k}].{name}", v, dim)
             if w.motion is not None:
                 self._check_motion(k, w)
+        for k, pr in enumerate(self.output.pressure_probes):
+            _dims(f"output.pressure_probes[{k}].position", pr.position, dim)
         return self
 
     def _check_motion(self, k: int, w) -> None:
-        if len(w.motion.velocity) != self.dim:
-            raise ValueError(f"walls[{k}].motion.velocity must have {self.dim} components")
+        _dims(f"walls[{k}].motion.velocity", w.motion.velocity, self.dim)
         if self.physics.wall_law != "none":
-            raise ValueError(f"walls[{k}].motion: physics.wall_law expects walls at rest; "
-                             "set it to 'none' with moving walls")
+            raise Invalid(f"walls[{k}].motion", "physics.wall_law expects walls at rest; set "
+                          "it to 'none' with moving walls")
         d = self.domain
         for a, per in enumerate(d.periodic):
             if not per or w.motion.velocity[a] == 0.0:
@@ -495,5 +579,10 @@ class Case(Model):
             # Along a periodic axis only a wall that spans the period is the same after a
             # shift; its guard surface then stays put.
             if isinstance(w, Polyline) or w.min[a] != d.min[a] or w.max[a] != d.max[a]:
-                raise ValueError(f"walls[{k}].motion: a wall moving along periodic axis {a} "
-                                 f"must span the domain along it ({d.min[a]}..{d.max[a]})")
+                raise Invalid(f"walls[{k}].motion", f"expected a wall moving along periodic "
+                              f"axis {a} to span the domain along it ({d.min[a]}..{d.max[a]})")
+
+
+def _dims(key: str, v: list[float] | None, dim: int) -> None:
+    if v is not None and len(v) != dim:
+        raise Invalid(key, f"expected {dim} components (the domain's), got {len(v)}")

@@ -10,7 +10,10 @@ Layout of a checkpoint file::
                       which also records the original key order
 
 Files are written atomically, so a run killed while checkpointing leaves the
-previous checkpoint untouched.
+previous checkpoint untouched, and at most a temporary file behind
+(``clean_temporaries``). A file that cannot be read (truncated, corrupted) raises
+``CheckpointError``, which names it; ``latest_good_checkpoint`` then falls back to the
+previous one.
 """
 
 from __future__ import annotations
@@ -24,10 +27,14 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from ..errors import WcmpsError
 from .atomic import atomic_write
 
 __all__ = [
     "FORMAT_VERSION",
+    "CheckpointError",
+    "clean_temporaries",
+    "latest_good_checkpoint",
     "checkpoint_name",
     "latest_checkpoint",
     "list_checkpoints",
@@ -39,7 +46,14 @@ __all__ = [
 FORMAT_VERSION = 1
 
 _NAME_RE = re.compile(r"^ckpt_(\d+)\.h5$")
+_TMP_RE = re.compile(r"^\..+\.tmp-\d+$")
 _JSON_KEY = "json"
+
+
+class CheckpointError(WcmpsError):
+    """A checkpoint file that cannot be read back (exit code 2)."""
+
+    exit_code = 2
 
 
 def checkpoint_name(step: int) -> str:
@@ -146,12 +160,23 @@ def save_checkpoint(
 def load_checkpoint(path: os.PathLike | str) -> tuple[dict[str, np.ndarray], dict]:
     """Read a checkpoint written by :func:`save_checkpoint`.
 
-    Returns ``(arrays, attrs)`` with the same keys, in the same order, as saved.
+    Returns ``(arrays, attrs)`` with the same keys, in the same order, as saved; a file
+    that is not a complete checkpoint raises ``CheckpointError`` naming it.
     """
+    try:
+        return _load(path)
+    except CheckpointError:
+        raise
+    except (OSError, KeyError, ValueError, TypeError, json.JSONDecodeError) as e:
+        reason = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise CheckpointError(f"{path}: not a readable checkpoint ({reason})") from None
+
+
+def _load(path) -> tuple[dict[str, np.ndarray], dict]:
     with h5py.File(path, "r") as f:
         version = int(f.attrs.get("format_version", -1))
         if version != FORMAT_VERSION:
-            raise ValueError(
+            raise CheckpointError(
                 f"{path}: unsupported checkpoint format version {version} "
                 f"(expected {FORMAT_VERSION})"
             )
@@ -195,3 +220,34 @@ def prune_checkpoints(folder: os.PathLike | str, keep: int) -> list[Path]:
     for p in doomed:
         p.unlink(missing_ok=True)
     return doomed
+
+
+def latest_good_checkpoint(folder: os.PathLike | str, warn=None):
+    """The newest checkpoint in ``folder`` that reads back, as ``(path, arrays, attrs)``, or
+    None. Each newer one that does not read is renamed ``*.corrupt`` (so that it is neither
+    tried nor counted again) and reported through ``warn(message)``."""
+    for _, path in reversed(list_checkpoints(folder)):
+        try:
+            arrays, attrs = load_checkpoint(path)
+        except CheckpointError as e:
+            bad = path.with_name(path.name + ".corrupt")
+            os.replace(path, bad)
+            if warn is not None:
+                warn(f"{e}; renamed to {bad.name}, trying the previous checkpoint")
+            continue
+        return path, arrays, attrs
+    return None
+
+
+def clean_temporaries(folder: os.PathLike | str) -> list[Path]:
+    """Remove the temporary files that a process killed mid-write left in ``folder`` and
+    its sub-folders (``atomic.temp_path_for``). Only for a folder this process holds the
+    lock of: nobody else can be writing them."""
+    folder = Path(folder)
+    gone = []
+    for p in [folder, *[q for q in folder.iterdir() if q.is_dir()]] if folder.is_dir() else []:
+        for q in p.iterdir():
+            if _TMP_RE.match(q.name) and q.is_file():
+                q.unlink(missing_ok=True)
+                gone.append(q)
+    return gone

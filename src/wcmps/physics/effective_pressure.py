@@ -147,19 +147,22 @@ class ColumnEffectivePressure:
         column_index(x, self.lo, self.width, self.shape, self.dim, col)
         return col
 
-    def compute(self, P, fluid: np.ndarray, sediment: np.ndarray) -> np.ndarray:
+    def compute(self, P, fluid: np.ndarray, sediment: np.ndarray,
+                g: float | None = None) -> np.ndarray:
         """Fill P.p_s (holding p̃ on entry) for the sediment particles ``sediment``, with the
         bed and water surfaces from the ``fluid`` rows (§8.2); return the wet flag per
-        particle."""
+        particle. ``g`` is the gravity acting now (less than the case's while
+        ``physics.gravity_ramp`` loads the fill): the weights in p_s are those it gives."""
+        g = self.g if g is None else g
         vert = self.dim - 1
         col = self.columns(P.x)
         bed_z, water_z = _column_tops(fluid, P.x, P.phase, P.conc, col, self.ncol, vert,
                                        get_num_threads())
         bed_p = _bed_pressure(sediment, P.x, P.conc, P.p_s, col, self.ncol, vert, bed_z,
-                              self.l0, self.rho_sat, self.g)
+                              self.l0, self.rho_sat, g)
         wet = np.zeros(P.n, np.bool_)
         column_pressure(sediment, P.x, P.conc, col, vert, bed_z, bed_p, water_z,
-                        self.mode, self.rho_sat, self.rho_w, self.g, 0.5 * self.l0, self.floor,
+                        self.mode, self.rho_sat, self.rho_w, g, 0.5 * self.l0, self.floor,
                         P.p_s, wet)
         return wet
 

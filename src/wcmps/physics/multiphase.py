@@ -63,8 +63,10 @@ def _material_state(D, WRAP):
     @njit(parallel=True, fastmath=True, cache=True)
     def material_state(rows, x, u, p, kind, phase, start, nbr, re, n0, dim, box, periodic,
                        mirror, deviatoric, rho_sat, rho_w, e_mag, conc, p_smooth, rho):
-        """For the fluid particles ``rows``: |E| (§7), C_i = Σ_sed W / Σ_fluid W (§3, 0 without
-        fluid neighbours), p̃_i = max(0, Σ p_j W / Σ W) over fluid neighbours (§8.1, p_i without
+        """For the fluid particles ``rows``: |E| (§7), C_i = Σ_sed W / Σ_fluid W (§3; without
+        fluid neighbours [C] the particle's own phase: 1 for a grain thrown clear of the
+        bed, which keeps its ρ_sat and friction, where §3's 0 would give it the density of
+        water), p̃_i = max(0, Σ p_j W / Σ W) over fluid neighbours (§8.1, p_i without
         them), and ρ_i of sediment particles (§3). Boundary rows keep their zeros.
 
         ``rows`` lists the particles to update (all fluid rows, or only the sediment when a

@@ -24,11 +24,8 @@ DATA = Path(__file__).parent / "data"
 
 
 def cases_dir() -> Path:
-    """The project's ``cases/`` folder (next to ``src/`` in a checkout)."""
-    for parent in Path(__file__).resolve().parents:
-        if (parent / "cases" / "hydrostatic.toml").exists():
-            return parent / "cases"
-    raise WcmpsError("cannot find the shipped cases/ folder (install wcmps from a checkout)")
+    """The shipped cases, package data (``cases/`` of a checkout links to them)."""
+    return Path(__file__).resolve().parents[1] / "cases"
 
 
 @dataclass
