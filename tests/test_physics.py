@@ -67,11 +67,21 @@ def test_static_bed_stays_and_carries_its_buoyant_weight(tmp_path):
 
 
 def test_dry_granular_column_collapses_and_stops(tmp_path):
-    """Dry column, a = 1 (cases.md V5) at l0 = 1 cm: the deposit comes to rest within 0.6 s
-    with a runout of the order of Lube et al.'s 1.2 a (the comparison at 5 mm, within 13 %,
-    is `wcmps validate granular_collapse`)."""
+    """Dry column, a = H/L0 = 1 (cases.md V5) at l0 = 1 cm: the deposit comes to rest within
+    0.6 s with the runout and height of Lube et al. 2005 (the comparison at 5 mm is
+    `wcmps validate granular_collapse`)."""
     from wcmps.validation.registry import run
 
     metrics = run("granular_collapse", tmp_path, quick=True)["metrics"]
+    # Lube et al.: (L∞ − L0)/L0 = 1.2 a, their data within about 20 % of the fit; the
+    # front probe and the column's edge are each known to a spacing, l0/L0 = 0.1: the band
+    # 1.2 ± (0.24 + 0.2). The runout of a frictional collapse falls steeply with the
+    # friction (a Coulomb deposit's slope is at most μ1): at this resolution μ1 40 % lower
+    # runs out to 1.84, 40 % higher to 0.48, both outside.
+    runout = metrics["runout_rel_error"]["simulated"]
+    assert 0.76 < runout < 1.64, runout
+    # For a < 1.15 the summit is undisturbed: the height at the wall stays H = 0.1 m, to
+    # the scatter of the experiments (10 %) and the spacing of the top particle (l0/H).
+    h = metrics["final_height_rel_error"]["simulated"]
+    assert 0.08 < h < 0.12, h
     assert abs(metrics["front_speed_at_end_m_s"]["value"]) < 0.01
-    assert 0.6 < metrics["runout_rel_error"]["simulated"] < 1.8

@@ -137,16 +137,9 @@ def test_pressure_energy_is_the_potential_of_the_conservative_pressure():
     assert (pressure_energy(n[n < n0_eos], n0, n0_eos, rho0, c0) == 0).all()
 
 
-@pytest.mark.parametrize("options, conserving", [
-    (["physics.pressure_gradient='conservative'", "physics.wall_pressure='eos_copy'"], True),
-    ([], False),
-])
-def test_still_water_energy_falls_with_conservative_force_and_wall_eos(options, conserving):
-    """A tank of water released from its lattice, without artificial viscosity or collisions:
-    with the conservative force and the walls' own EOS pressure the kinetic + gravity +
-    pressure energy (``Model.mechanical_energy``) only falls, apart from the time
-    integration's ripple; with the defaults (minimum-pressure gradient, extrapolated wall
-    pressure) it grows (docs/validation.md)."""
+def _still_water_energy(options):
+    """Kinetic + gravity + pressure energy (``Model.mechanical_energy``) every 10 steps of a
+    tank of water released from its lattice, without artificial viscosity or collisions."""
     from conftest import CASES
     from wcmps.case.loader import load_case
     from wcmps.model import Model
@@ -160,10 +153,30 @@ def test_still_water_energy_falls_with_conservative_force_and_wall_eos(options, 
         for _ in range(10):
             m.step()
         energy.append(sum(m.mechanical_energy().values()))
-    e = np.array(energy)
+    return np.array(energy)
+
+
+def _falls(e):
+    """Energy lost over the run, and its largest rise above an earlier low: with gravity
+    constant and only viscosity dissipating, a conserving scheme can lose energy but gain
+    only its time integration's ripple, a fraction of what it loses."""
     lost = e[0] - e[-1]
     rise = max(e[k] - e[: k + 1].min() for k in range(len(e)))
-    if conserving:
-        assert lost > 0.1 and rise < 0.3 * lost, (lost, rise)  # 0.26 J, 0.057 J
-    else:
-        assert lost < -1.0, lost  # gains 6.9 J
+    return lost > 0.1 and rise < 0.3 * lost, (lost, rise)
+
+
+def test_still_water_energy_falls_with_conservative_force_and_wall_eos():
+    """The conservative force with the walls' own EOS pressure is the gradient of the
+    pressure energy that ``mechanical_energy`` counts: the total only falls."""
+    ok, info = _falls(_still_water_energy(["physics.pressure_gradient='conservative'",
+                                          "physics.wall_pressure='eos_copy'"]))
+    assert ok, info  # lost 0.26 J, rose at most 0.057 J
+
+
+@pytest.mark.xfail(strict=True, reason="a defect of the defaults (minimum-pressure gradient, "
+                   "extrapolated wall pressure), not a desired behaviour: they are not the "
+                   "gradient of an energy and feed still water about 7 J/m in 0.5 s "
+                   "(docs/validation.md); a fix makes this pass, and the strict xfail fail")
+def test_still_water_energy_falls_with_the_default_pressure_force():
+    ok, info = _falls(_still_water_energy([]))
+    assert ok, info

@@ -1,6 +1,8 @@
-"""Whole runs: every shipped case takes a few steps; restart is exact; blow-ups stop cleanly."""
+"""Whole runs: every shipped case takes a few steps; blow-ups stop cleanly (restart:
+test_restart.py)."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -33,24 +35,6 @@ def test_every_shipped_case_runs_a_few_steps(tmp_path, case):
     if 'phase = "sediment"' in (CASES / case).read_text():
         assert {"volume_fraction", "effective_pressure", "strain_rate", "inertial_number",
                 "viscosity"} <= names
-
-
-@pytest.mark.parametrize("name", ["koshizuka_oka.toml", "koshizuka_oka_gate.toml"])
-def test_restart_equals_uninterrupted_run(tmp_path, name):
-    """Also with a wall in motion (the gate): its position and speed carry on exactly."""
-    case = CASES / name
-    common = ["-q", "--set", "particles.l0=0.0146", "--set", "output.vtk_interval=0.02",
-              "--set", "output.checkpoint_interval=0.01", "--set", "output.keep_checkpoints=10"]
-    full, part = tmp_path / "full", tmp_path / "part"
-    assert run_cli("run", case, "-o", full, "--set", "time.end=0.05", *common) == 0
-    assert run_cli("run", case, "-o", part, "--set", "time.end=0.03", *common) == 0
-    assert run_cli("restart", part, "--end", "0.05", "-q") == 0
-    a, ta = load_checkpoint(latest_checkpoint(full / "checkpoints"))
-    b, tb = load_checkpoint(latest_checkpoint(part / "checkpoints"))
-    assert ta["steps"] == tb["steps"] and ta["time"] == tb["time"]
-    for k in a:
-        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
-    assert (full / "probes.csv").read_text() == (part / "probes.csv").read_text()
 
 
 def test_blow_up_stops_with_diagnostic_and_keeps_checkpoint(tmp_path, capsys):
@@ -94,6 +78,8 @@ def test_escaped_particles_stop_or_are_removed():
 
 
 def test_validate_writes_metrics_report_and_plots(tmp_path, capsys):
+    import wcmps
+
     out = tmp_path / "ko"
     code = run_cli("validate", "koshizuka_oka", "--quick", "-o", out, "--set", "time.end=0.25")
     result = json.loads((out / "metrics.json").read_text())
@@ -104,8 +90,34 @@ def test_validate_writes_metrics_report_and_plots(tmp_path, capsys):
     assert "end = 0.25" in (out / "case.resolved.toml").read_text()
     judged = {k: m for k, m in result["metrics"].items() if "tolerance" in m}
     assert {"front_nrmse_pysph", "front_nrmse_dualsphysics"} <= set(judged)
-    for m in judged.values():
-        assert m["pass"] == (m["value"] <= m["tolerance"])
+    # The front against the digitised K&O data, computed here from the run's probes.csv
+    # (method.md §16): T = t sqrt(2g/L), Z = x_front/L, the column's wall at x = 0; points
+    # beyond the tank's far wall (Z = 4) and outside the run's T range left out.
+    L, g = 0.146, 9.81
+    tab = np.genfromtxt(out / "probes.csv", delimiter=",", names=True)
+    T, Z = tab["time"] * np.sqrt(2 * g / L), tab["front"] / L
+    data = Path(wcmps.__file__).parent / "validation" / "data"
+    refs = {"pysph": np.loadtxt(data / "koshizuka_oka1996/front_pysph_digitisation.csv",
+                                delimiter=",", comments=("#", "T")),
+            "dualsphysics": np.loadtxt(data / "koshizuka_oka1996/"
+                                       "front_dualsphysics_digitisation.txt", skiprows=2)}
+    refs["dualsphysics"][:, 0] *= np.sqrt(2 * g / 1.0)  # seconds, for a 1 m column
+    for name, ref in refs.items():
+        ref = ref[(ref[:, 0] > 0) & (ref[:, 0] <= T[-1]) & (ref[:, 1] < 4.0)]
+        assert len(ref) >= 5
+        zp = np.interp(ref[:, 0], T, Z)
+        want = np.sqrt(np.mean((ref[:, 1] - zp) ** 2)) / ref[:, 1].mean()
+        # probes.csv holds 9 digits: ~1e-9 of Z, ~1e-8 of the differences of Z that make
+        # the NRMSE
+        assert result["metrics"][f"front_nrmse_{name}"]["value"] == pytest.approx(want, rel=1e-6)
+    # Physics: no front outruns the shallow-water dam-break front (Ritter, 2 sqrt(g h0) with
+    # h0 = 2L: Z = 1 + 2T), and this one starts from rest at the column's face.
+    assert np.all(Z <= 1 + 2 * T + 1e-12) and Z[0] == pytest.approx(1.0)
+    assert Z[-1] > 2.0  # it has run out (the data: Z ≈ 3 by T = 2.7)
+    # It follows the front of the K&O experiment to "good" (NRMSE < 10 %, §16) in the
+    # digitisation that records it as measured; the other's header says it may be K&O's
+    # MPS curve.
+    assert result["metrics"]["front_nrmse_dualsphysics"]["value"] < 0.10
     # reported beside them, without a tolerance: not part of the verdict
     assert "pass" not in result["metrics"]["front_nrmse_vs_ko_mps_1996"]
     assert (out / "front.png").exists() and (out / "report.md").exists()
@@ -146,21 +158,44 @@ def test_time_step_extremes_see_the_moving_particles_and_flag_non_finite_speeds(
 
 
 def test_bingham_validation_starts_from_the_analytic_profile():
+    """The warm start of the Bingham validation is the steady Bingham channel flow, checked
+    against its closed form written here in y, and against the force balance that makes it
+    steady: the shear stress μ|u'| + τ_y of the sheared layers equals the body force G |y|
+    of the fluid between them and the centre line, and the plug |y| < τ_y/G moves rigidly."""
     from wcmps.case.loader import load_case
     from wcmps.errors import WcmpsError
     from wcmps.model import Model
     from wcmps.particles import FLUID
-    from wcmps.validation.registry import _bingham_setup, bingham_velocity, cases_dir
+    from wcmps.validation.registry import _bingham_setup, cases_dir
 
     user = ("particles.l0=0.05", "time.end=0.2")  # applied after the setup, as `run` does
     case = load_case(cases_dir() / "poiseuille_bingham.toml", _bingham_setup(user) + list(user))
     assert case.particles.l0 == 0.05 and case.time.end == 0.2 and len(case.fluid) == 20
+    mat = case.materials.water
+    G, h = case.physics.gravity[0] * mat.density, 0.5
+    mu, tau = mat.viscosity, mat.yield_stress
+    assert (G, mu, tau) == (1.0, 1.0, 0.2)
     P = Model(case).particles
     f = P.kind == FLUID
     assert f.sum() == 20 * 16  # 20 rows, periodic length 16 l0
-    d = 0.5 - np.abs(P.x[f, 1])
-    assert np.allclose(P.u[f, 0], bingham_velocity(d, G=1.0, h=0.5, tau=0.2, mu=1.0), atol=1e-9)
-    assert np.all(P.u[f, 1] == 0.0) and P.u[f, 0].max() == pytest.approx(0.045, abs=1e-9)
+    y, u = P.x[f, 1], P.u[f, 0]
+    yp = tau / G
+    exact = G / (2 * mu) * ((h - yp) ** 2 - np.clip(np.abs(y) - yp, 0.0, None) ** 2)
+    # the case carries each row's speed to 9 decimals
+    np.testing.assert_allclose(u, exact, rtol=0, atol=1e-9)
+    assert np.all(P.u[f, 1] == 0.0) and u.max() == pytest.approx((h * G - tau) ** 2 / (2 * mu * G))
+    rows = np.unique(np.round(y, 9))
+    ur = np.array([u[np.isclose(y, r)].mean() for r in rows])
+    # u is quadratic in each sheared layer: its difference quotient between two rows is u'
+    # at their midpoint exactly (to the 1e-9 of the speeds over 0.05 between rows: 2e-8 of
+    # stresses of 0.2-0.5)
+    mid, slope = 0.5 * (rows[1:] + rows[:-1]), np.diff(ur) / np.diff(rows)
+    sheared = (np.minimum(np.abs(rows[1:]), np.abs(rows[:-1])) >= yp) & (rows[1:] * rows[:-1] > 0)
+    assert sheared.sum() == 10  # six sheared rows on each side
+    np.testing.assert_allclose(mu * np.abs(slope[sheared]) + tau, G * np.abs(mid[sheared]),
+                               rtol=1e-7)
+    plug = np.abs(rows) < yp
+    assert plug.sum() >= 6 and np.ptp(ur[plug]) < 1e-12
     with pytest.raises(WcmpsError, match="whole rows"):
         _bingham_setup(("particles.l0=0.03",))
 
