@@ -141,8 +141,9 @@ def test_threads_must_be_positive(tmp_path, capsys, threads):
     with pytest.raises(SystemExit) as e:
         run_cli("run", CASES / "koshizuka_oka.toml", "-o", out, "--threads", threads)
     assert e.value.code == 2
-    last = capsys.readouterr().err.strip().splitlines()[-1]
-    assert f"argument --threads: expected a positive integer, got '{threads}'" in last
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1  # no usage lines before it
+    assert f"argument --threads: expected a positive integer, got '{threads}'" in err[0]
     assert not out.exists()
 
 

@@ -189,3 +189,19 @@ def test_later_fill_cuts_earlier_one_and_sediment_needs_material(tmp_path):
     bad.write_text(text[:start] + text[text.index("[physics]"):])
     with pytest.raises(CaseError, match="materials.sediment is required"):
         load_case(bad)
+
+
+def test_the_effective_pressure_follows_the_gravity_acting_now():
+    """While physics.gravity_ramp loads the fill the grains carry the weight of the gravity
+    applied so far: the geostatic p_s (column_overburden, ρ_sat g d in a dry column) at half
+    the gravity is half the full one (above the 1 Pa floor)."""
+    m = Model(load_case(CASES / "granular_collapse.toml", ["physics.gravity_ramp=0.1"]))
+    P = m.particles
+    m.g[:] = m.g_full
+    m.update_materials()
+    full = P.p_s.copy()
+    m.g[:] = 0.5 * m.g_full
+    m.update_materials()
+    deep = full > 100.0
+    assert deep.sum() > 100
+    np.testing.assert_allclose(P.p_s[deep], 0.5 * full[deep], rtol=1e-12)

@@ -125,3 +125,22 @@ def test_nearest_wall_surface_and_its_normal_into_the_fluid(p, walls, expected):
 def test_no_surface_from_the_solid_side():
     assert _surface((0.5, -0.2), segs=[(0, 0, 1, 0, 1.0)])[0] == np.inf
     assert _surface((1.5, 0.5), tanks=[((0, 0), (1, 1))], open_top=[False])[0] == np.inf
+
+
+def test_a_particle_on_a_tank_floor_stays_finite():
+    """y = 0 (on a tank's inner face, where the guard puts particles back): the laws divide
+    by y; the distance is held at 1e-6 l0 [C], where the stress removes the tangential
+    speed within the step, the laws' own limit as y → 0."""
+    m = Model(load_case(CASES / "hydrostatic.toml", [
+        "physics.gravity=[0.0, 0.0]", "physics.wall_law='smooth'",
+        "fluid=[{min=[0.0,0.0],max=[0.4,0.2],velocity=[1.0,0.0]}]"]))
+    P = m.particles
+    fluid = np.nonzero(P.kind[: P.n] == FLUID)[0]
+    low = fluid[np.argmin(P.x[fluid, 1] + 1e-3 * np.abs(P.x[fluid, 0] - 0.2))]
+    P.x[low, 1] = 0.0  # on the floor's surface
+    pid = int(P.id[low])
+    m.step()
+    P = m.particles
+    assert np.isfinite(P.u[: P.n]).all() and np.isfinite(P.x[: P.n]).all()
+    k = int(np.nonzero(P.id[: P.n] == pid)[0][0])  # the step may have sorted the rows
+    assert abs(P.u[k, 0]) < 0.2  # its 1 m/s along the floor is (nearly all) gone

@@ -271,8 +271,17 @@ ALLOW_LARGE = ("build a case past the size check (memory, steps): numerics.allow
                "see docs/case-reference.md")
 
 
+class _Parser(argparse.ArgumentParser):
+    """A command-line mistake is one line, like every other error (``--help`` shows usage);
+    subcommands inherit the class."""
+
+    def error(self, message: str):
+        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        raise SystemExit(2)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="wcmps", description="WC-MPS water–sediment solver")
+    p = _Parser(prog="wcmps", description="WC-MPS water–sediment solver")
     sub = p.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("run", help="run a case file")
     r.add_argument("case")
