@@ -23,6 +23,8 @@ SMALL = {
     "koshizuka_oka_gate.toml": ["particles.l0=0.0146", "time.end=0.05"],
     # water, extrapolated walls, collisions, the front and energy probes
     "koshizuka_oka.toml": ["particles.l0=0.0146", "time.end=0.05"],
+    # open boundaries: buffers moving, entering, leaving; the counters (method.md §14)
+    "open_channel.toml": ["particles.l0=0.02", "time.end=0.12"],
     # eos_copy walls, the conservative force, a gravity ramp, a relaxation before t = 0
     "static_bed.toml": ["particles.l0=0.01", "time.relaxation=0.02", "time.end=0.04"],
 }
@@ -39,6 +41,8 @@ def _final(out):
     order = np.argsort(arrays["id"])
     state = {k: arrays[k][order] for k in ("x", "u", "p", "nd", "eta", "id", "kind")}
     probes = (out / "probes.csv").read_text() if (out / "probes.csv").exists() else ""
+    # the accounting of open boundaries (§14.3) goes on too
+    probes += json.dumps(json.loads((out / "summary.json").read_text()).get("accounting"))
     return state, attrs["steps"], attrs["time"], probes
 
 

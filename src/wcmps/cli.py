@@ -163,6 +163,8 @@ def cmd_info(a) -> int:
     }
     if m.movers:
         info["moving_walls"] = m.movers.describe(case.time.end)
+    if m.open:
+        info["open_boundaries"] = m.open.describe()
     print(json.dumps(info, indent=2))
     return 0
 

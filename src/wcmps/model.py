@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .boundaries.motion import MovingWalls
+from .boundaries.open_boundaries import OpenBoundaries
 from .boundaries.wall_law import WallLaw
 from .boundaries.walls import WallGuard, wall_pressure_extrapolate
 from .case.geometry import build_particles
@@ -24,6 +25,12 @@ from .physics.multiphase import material_state
 from .physics.rheology import MuI, make_rheology
 from .physics.turbulence import SPS
 from . import stepping
+
+
+def _fixed(kind: np.ndarray) -> np.ndarray:
+    """The fixed-boundary category (walls and dummies, at rest or in rigid motion), apart
+    from the fluid and from the prescribed-motion buffers of open boundaries (§14)."""
+    return (kind == WALL) | (kind == DUMMY)
 
 
 @dataclass
@@ -101,8 +108,12 @@ class Model:
         restored = particles is not None
         moving = any(w.motion is not None for w in case.walls)
         built = build_particles(case, file) if not restored or moving else None
+        self.open = OpenBoundaries(case, self.water.density, self.water.viscosity)
         if particles is None:
-            particles = Particles(dim=dim, capacity=int(len(built.x) * 1.05) + 16)
+            capacity = int(len(built.x) * 1.05) + 16
+            if self.open:  # headroom for the particles that come and go (§14)
+                capacity += 4 * int((built.kind != FLUID).sum()) + 256
+            particles = Particles(dim=dim, capacity=capacity)
             particles.add(built.x, FLUID, WATER)
             particles.kind[:] = built.kind
             particles.phase[:] = built.phase
@@ -128,6 +139,8 @@ class Model:
         self.load_start = 0.0
         self.force_rebuild = True
         self.removed = 0
+        # spray removed by phase (water, sediment), for the accounting (§14.3)
+        self.removed_by_phase = np.zeros(2, np.int64)
         self.conservative = case.physics.pressure_gradient == "conservative"
         self._scratch()
         if x_built is None:
@@ -136,6 +149,9 @@ class Model:
             self._rebuild_as_at(x_built)
         self._boundary_setup()
         self.place_walls()
+        # fluid by phase at the start: the accounting's "initial" (a restart loads it)
+        self.initial_by_phase = self.fluid_by_phase()
+        self.open.reset()
         if not restored:
             # n at x^0, so that the first snapshot and probes see the initial fill.
             P, g = self.particles, self.grid
@@ -164,7 +180,7 @@ class Model:
         """Constant boundary–boundary share of the boundary number density, and dummy→wall map."""
         P = self.particles
         kind = P.kind
-        bnd = kind != FLUID
+        bnd = _fixed(kind)
         if not bnd.any():
             self.n_const = np.zeros(P.n)
             self.boundary_rows = np.zeros(0, np.int64)
@@ -210,7 +226,7 @@ class Model:
         walls where they are at time t (default: now): constant unless walls move relative
         to each other (then updated after every step)."""
         P = self.particles
-        bnd = P.kind != FLUID
+        bnd = _fixed(P.kind)
         if self.movers:
             rows = np.nonzero(bnd)[0]
             self._n_const_ids = P.id[rows].copy()
@@ -238,7 +254,7 @@ class Model:
         self.n_const = np.zeros(P.n)
         if hasattr(self, "_n_const_ids"):
             self.n_const[row_of[self._n_const_ids]] = self._n_const_vals
-            self.boundary_rows = np.nonzero(P.kind != FLUID)[0]
+            self.boundary_rows = np.nonzero(_fixed(P.kind))[0]
             idd, src = self._dummy_map
             self.dummy_rows = row_of[idd]
             self.dummy_src = row_of[src]
@@ -249,6 +265,10 @@ class Model:
         P = self.particles
         if self.case.numerics.escaped == "remove":
             self._remove_escaped()
+        if self.open and self.open.exchange(P):  # §14: particles in and out
+            self._scratch()
+            if hasattr(self, "_dummy_map"):
+                self._refresh_boundary_rows()
         try:
             order, cell_start = self.nlist.sort_order(P.x)
             P.permute(order)
@@ -265,6 +285,10 @@ class Model:
         self._refresh_fluid_rows()
         if hasattr(self, "_dummy_map"):
             self._refresh_boundary_rows()
+        if self.open:
+            self.open.refresh_rows(P)
+            if hasattr(self, "n_const") and len(self.n_const) < P.n:  # no walls to size it
+                self.n_const = np.zeros(P.n)
 
     def _rebuild_as_at(self, x_built: np.ndarray) -> None:
         """The neighbour list of the last build from its positions, the rows as they are: they
@@ -278,6 +302,8 @@ class Model:
         self.force_rebuild = False
         self._update_pressure_scratch()
         self._refresh_fluid_rows()
+        if self.open:
+            self.open.refresh_rows(P)
 
     def _refresh_fluid_rows(self) -> None:
         """Row lists of the fluid and of the sediment particles (rows change when sorted)."""
@@ -297,6 +323,7 @@ class Model:
         outside = self._outside_domain() & (P.kind == FLUID)
         if outside.any():
             self.removed += int(outside.sum())
+            self.removed_by_phase += np.bincount(P.phase[outside], minlength=2)[:2]
             P.compact(~outside)
             self._scratch()
             if hasattr(self, "_dummy_map"):
@@ -331,6 +358,8 @@ class Model:
             s = 0.5 * (1.0 - math.cos(math.pi * min(1.0, (self.time - self.load_start) / ramp)))
             np.multiply(self.g_full, s, out=self.g)
         speed = max(self.u_max, self.movers.speed_max(self.time))
+        if self.open:
+            speed = max(speed, self.open.speed)
         if self.force_rebuild or self.nlist.needs_rebuild_with(P.x, 2.0 * dt * speed):
             self.rebuild()
             rebuilt = True
@@ -341,6 +370,8 @@ class Model:
         stepping.predictor(x, u, self.pk, P.rho, P.eta, P.kind, start, nbr, self.re, self.n0,
                            self.lattice.lam, self.dim, g.box, g.periodic, self.g, dt,
                            ph.alpha, self.wall_visc, self.nu_art, self.xs, self.us, cons, m1)
+        if self.open:
+            self.open.predict(x, u, self.xs, dt)
         clock("predictor")
         if self.wall_law is not None:
             self.wall_law.apply(self, dt)
@@ -357,6 +388,8 @@ class Model:
             for rows, g_frame in sets:
                 wall_pressure_extrapolate(self.xs, p, P.rho, P.kind, start, nbr, self.re,
                                           g_frame, self.dim, g.box, g.periodic, rows)
+        if self.open:
+            self.open.state(self)
         self._update_pressure_scratch()
         clock("number density and pressure")
         stepping.corrector(x, self.xs, self.us, u, self.pk, P.rho, P.kind, start, nbr, self.re,
@@ -368,6 +401,8 @@ class Model:
                                 g.box, g.periodic, cd * self.l0,
                                 self.case.numerics.collision_restitution, self.us)
             stepping.apply_velocity_change(x, u, self.us, dt)
+        if self.open:
+            self.open.advance(x, self.xs)
         clock("corrector")
         if self.movers and self.movers.advance(x, u, self.guard, self.time, self.time + dt):
             self._boundary_number_density(self.time + dt)
@@ -471,6 +506,22 @@ class Model:
         return sum(a.nbytes for a in arrays) / max(1, self.particles.n)
 
     # -- diagnostics ----------------------------------------------------------------------
+    def fluid_by_phase(self) -> np.ndarray:
+        """Fluid particles present, by phase (water, sediment)."""
+        P = self.particles
+        return np.bincount(P.phase[P.kind == FLUID], minlength=2)[:2].astype(np.int64)
+
+    def accounting(self) -> dict:
+        """Fluid particles by phase (§14.3): initial + entered − left − removed = present,
+        exactly (integers); ``removed`` is spray (``numerics.escaped = "remove"``)."""
+        present = self.fluid_by_phase()
+        entered = self.open.entered.sum(0)
+        left = self.open.left.sum(0)
+        return {name: {"initial": int(self.initial_by_phase[k]), "entered": int(entered[k]),
+                       "left": int(left[k]), "removed": int(self.removed_by_phase[k]),
+                       "present": int(present[k])}
+                for k, name in enumerate(("water", "sediment"))}
+
     def mechanical_energy(self) -> dict[str, float]:
         """Kinetic, gravitational and pressure energy (J, per metre in 2D) of the fluid.
 

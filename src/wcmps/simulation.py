@@ -52,15 +52,18 @@ class Progress:
         self.last = 0.0
         self.next_tenth = 1
 
-    def update(self, t: float, steps_per_s: float, dt: float) -> None:
-        """At time t, running at steps_per_s with steps of dt: the ETA follows from these."""
+    def update(self, t: float, steps_per_s: float, dt: float, accounting=None) -> None:
+        """At time t, running at steps_per_s with steps of dt: the ETA follows from these.
+        ``accounting`` (a callable, with open boundaries) adds the particle counts (§14.3)
+        to the log lines."""
         eta_s = (self.end - t) / max(dt, 1e-300) / max(steps_per_s, 1e-9)
         if t >= self.next_tenth * 0.1 * self.end:
             # Without a terminal (batch jobs) the log gets a line every tenth of the run.
             self.next_tenth = int(10 * t / self.end) + 1
             if not self.enabled:
-                log.info("%st = %.4g s (%d %%), %.0f steps/s, ETA %.0f s", self.label, t,
-                         min(100, 100 * t / self.end), steps_per_s, eta_s)
+                log.info("%st = %.4g s (%d %%), %.0f steps/s, ETA %.0f s%s", self.label, t,
+                         min(100, 100 * t / self.end), steps_per_s, eta_s,
+                         _accounting_text(accounting()) if accounting else "")
         now = wall.monotonic()
         if not self.enabled or now - self.last < 0.5:
             return
@@ -76,11 +79,21 @@ class Progress:
             sys.stderr.write("\n")
 
 
+def _accounting_text(acc: dict) -> str:
+    """'; water 1200 + 340 in − 330 out − 0 removed = 1210' for each phase present."""
+    return "".join(f"; {ph} {a['initial']} + {a['entered']} in - {a['left']} out - "
+                   f"{a['removed']} removed = {a['present']}" for ph, a in acc.items()
+                   if any(a.values()))
+
+
 def particle_set(case) -> dict[str, object]:
     """The case keys that fix the particle set of a run (its fills, spacing, walls, domain,
     and the densities baked into each particle's ρ0), flattened to dotted names: a
     checkpoint carries them, and a restart refuses to change them."""
     data = case.model_dump(mode="json", include={"domain", "particles", "fluid", "walls"})
+    for name in ("inflow", "outflow"):  # only when there are sections: older fingerprints
+        if getattr(case, name):
+            data[name] = [s.model_dump(mode="json") for s in getattr(case, name)]
     data["materials"] = {"water": {"density": case.materials.water.density}}
     if case.materials.sediment is not None:
         sd = case.materials.sediment
@@ -132,6 +145,8 @@ class Simulation:
         self.vtk_count = 0
         self.pvd: PVDWriter | None = None
         self.threads: ThreadChooser | None = None
+        # called as on_step(model) after every step (validations record series with it)
+        self.on_step = None
 
     # -- files --------------------------------------------------------------------------
     def prepare(self) -> None:
@@ -160,6 +175,8 @@ class Simulation:
                      "from %g s to %s s, %.4g m by the end", w["wall"], w["particles"],
                      w["velocity"], w["acceleration"] or "impulsive", w["start"],
                      w["stop"] or "the end", w["travel_by_end_m"])
+        for d in m.open.describe():
+            log.info("%s: %s", d.pop("section"), ", ".join(f"{k} {v}" for k, v in d.items()))
         log.info("first dt = %.4g s (%s limit)", m.dt, m.dt_limit)
 
     def write_vtk(self) -> None:
@@ -187,6 +204,10 @@ class Simulation:
                  "vtk_count": self.vtk_count, "vtk_next": self.vtk.next, "ckpt_next": self.ckpt.next,
                  "probe_next": self.probe_sched.next, "stats": self.stats,
                  "particle_set": particle_set(m.case)}
+        if m.open:
+            # the counters of §14.3; the buffers themselves are particles (kinds, ids)
+            attrs["open_boundaries"] = m.open.save() | {
+                "initial": m.initial_by_phase.tolist(), "removed": m.removed_by_phase.tolist()}
         folder = self.out / "checkpoints"
         save_checkpoint(folder / checkpoint_name(m.steps), arrays, attrs)
         prune_checkpoints(folder, m.case.output.keep_checkpoints)
@@ -225,6 +246,11 @@ class Simulation:
         model = Model(case, file, particles=particles, x_built=x_built)
         model.time, model.steps, model.removed = attrs["time"], attrs["steps"], attrs["removed"]
         model.load_start = attrs.get("load_start", 0.0)
+        if model.open and "open_boundaries" in attrs:
+            ob = attrs["open_boundaries"]
+            model.open.load(ob)
+            model.initial_by_phase[:] = ob["initial"]
+            model.removed_by_phase[:] = ob["removed"]
         model.place_walls()
         sim = cls(model, out, file)
         sim.vtk.next, sim.ckpt.next = attrs["vtk_next"], attrs["ckpt_next"]
@@ -271,10 +297,12 @@ class Simulation:
                     log.warning("t = %.4g s: max|u| = %.3g m/s exceeds c0/10 = %.3g m/s; "
                                 "density errors may exceed 1 %% (raise physics.c0)", m.time,
                                 info.u_max, m.case.physics.c0 / 10)
+                if self.on_step is not None:
+                    self.on_step(m)
                 self._outputs()
                 el = wall.perf_counter() - t0
                 rate = (m.steps - steps0) / el if el > 0 else 0.0
-                progress.update(m.time, rate, info.dt)
+                progress.update(m.time, rate, info.dt, m.accounting if m.open else None)
         except BlowUp as e:
             status, message = "blew_up", str(e)
             log.error("blow-up: %s", e)
@@ -293,6 +321,8 @@ class Simulation:
             self.write_probes()
         summary = self.summary(status, message)
         atomic_write_text(self.out / "summary.json", json.dumps(summary, indent=2) + "\n")
+        if m.open:
+            log.info("accounting%s", _accounting_text(summary["accounting"]))
         log.info("%s: %d steps to t = %.6g s in %.1f s (%.3g particle-steps/s)", status,
                  summary["steps"], m.time, st["wall_time_s"], summary["particle_steps_per_s"])
         if status != "completed":
@@ -354,6 +384,7 @@ class Simulation:
             "dt_limit_share": {k: v / total for k, v in st["limit_steps"].items()},
             "neighbor_rebuilds": st["rebuilds"], "wall_put_backs": st["guarded"],
             "particles_removed": m.removed,
+            "accounting": m.accounting(),
             "n0": m.n0, "lambda_over_l0sq": m.lattice.lam / m.l0**2, "eta_max": m.eta_max(),
             "kinetic_energy": m.kinetic_energy(),
             "threads": self.threads.report() if self.threads else None,

@@ -16,7 +16,7 @@ import numpy as np
 
 from ..boundaries.motion import Kinematics
 from ..errors import CaseError
-from ..particles import DUMMY, FLUID, SEDIMENT, WALL, WATER
+from ..particles import DUMMY, FLUID, INFLOW, SEDIMENT, WALL, WATER
 from ..stepping import time_step
 from .schema import MAX_STEPS, MEMORY_SHARE, Case, FluidBox, Polyline, Tank, WallBox
 
@@ -354,6 +354,21 @@ def build_particles(case: Case, file: str = "<case>") -> Built:
         xb, kb, wb = xb[first], kb[first], wb[first]
     xf = np.concatenate(fluid_x)
     uf = np.concatenate(fluid_u)
+    if case.inflow or case.outflow:
+        # open boundaries (method.md §14): their checks, and the inflow buffers after the
+        # walls (ids: fill, walls, buffers)
+        from ..boundaries.open_boundaries import lay_out
+
+        keep, xo, uo = lay_out(case, file, xf)
+        phf = np.concatenate(fluid_ph)[keep]
+        xf, uf = xf[keep], uf[keep]
+        x = np.concatenate([xf, xb, xo])
+        kind = np.concatenate([np.full(len(xf), FLUID, np.uint8), kb,
+                               np.full(len(xo), INFLOW, np.uint8)])
+        u = np.concatenate([uf, np.zeros_like(xb), uo])
+        phase = np.concatenate([phf, np.full(len(xb) + len(xo), WATER, np.uint8)])
+        wall = np.concatenate([np.full(len(xf), -1, np.int64), wb, np.full(len(xo), -1, np.int64)])
+        return Built(x=x, kind=kind, u=u, phase=phase, wall=wall)
     x = np.concatenate([xf, xb])
     kind = np.concatenate([np.full(len(xf), FLUID, np.uint8), kb])
     u = np.concatenate([uf, np.zeros_like(xb)])

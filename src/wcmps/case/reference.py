@@ -17,6 +17,7 @@ SECTIONS = [
     ("[[fluid]] shape = \"polygon\"", schema.FluidPolygon),
     ("[[walls]] type = \"tank\"", schema.Tank), ("[[walls]] type = \"box\"", schema.WallBox),
     ("[[walls]] type = \"polyline\"", schema.Polyline),
+    ("[[inflow]]", schema.Inflow), ("[[outflow]]", schema.Outflow),
     ("[walls.motion] (of any wall)", schema.WallMotion), ("[output]", schema.Output),
     ("output.pressure_probes = [{...}]", schema.PressureProbe),
     ("output.level_probes = [{...}]", schema.LevelProbe),

@@ -427,6 +427,48 @@ class Polyline(Model):
 Wall = Annotated[Union[Tank, WallBox, Polyline], Field(discriminator="type")]
 
 
+class Inflow(Model):
+    """[[inflow]] An inflow section (method.md §14.1), 2D: a segment with an inward normal.
+
+    Buffer layers (``particles.boundary_layers`` of them, at spacing l0) lie upstream of the
+    segment and move at the prescribed velocity; a buffer particle becomes fluid when it
+    crosses the segment, and a new layer is added upstream at l0 (``open_boundaries.py``).
+    """
+
+    start: Vec = Field(description="One end of the section (m).")
+    end: Vec = Field(description="The other end (m).")
+    normal: Vec = Field(description="Direction into the domain, perpendicular to the section "
+                        "(normalised).")
+    velocity: PositiveFloat = Field(description="Uniform speed along the normal (m/s).")
+    depth: PositiveFloat | None = Field(
+        None, description="Free-surface inlet: the water depth above the section's lowest "
+        "point (m), the surface half a spacing above the top buffer row; its buffer pressure is "
+        "hydrostatic below that surface [C]. Omitted: the whole section is inflow and the "
+        "buffer pressure is extrapolated from the fluid as at a wall (§13.2)."
+    )
+    phase: Literal["water"] = Field("water", description="The phase that enters.")
+
+
+class Outflow(Model):
+    """[[outflow]] An outflow section (method.md §14.2), 2D: a segment with an outward normal.
+
+    A fluid particle that crosses it becomes an outflow buffer particle (it has left: counted
+    in the accounting) with the velocity and pressure of the fluid next to it (zero gradient),
+    and is removed once ``particles.boundary_layers`` spacings beyond the section.
+    """
+
+    start: Vec = Field(description="One end of the section (m).")
+    end: Vec = Field(description="The other end (m).")
+    normal: Vec = Field(description="Direction out of the domain, perpendicular to the "
+                        "section (normalised).")
+    level: Float | None = Field(
+        None, description="Prescribed tailwater level (the elevation along the last axis, m) "
+        "[P, form C]: particles beyond the section above it are removed (a weir) and the "
+        "buffer pressure is hydrostatic below it. Omitted: zero-gradient pressure (extrapolated "
+        "from the fluid as at a wall, §13.2)."
+    )
+
+
 class PressureProbe(Model):
     """Pressure at a point, extrapolated from fluid like a wall particle (§13.2)."""
 
@@ -523,6 +565,8 @@ class Case(Model):
     time: TimeCfg
     fluid: list[Fluid] = Field(default_factory=list)
     walls: list[Wall] = Field(default_factory=list)
+    inflow: list[Inflow] = Field(default_factory=list)
+    outflow: list[Outflow] = Field(default_factory=list)
     output: Output = Field(default_factory=Output)
     numerics: Numerics = Field(default_factory=Numerics)
 
@@ -565,7 +609,53 @@ class Case(Model):
                 self._check_motion(k, w)
         for k, pr in enumerate(self.output.pressure_probes):
             _dims(f"output.pressure_probes[{k}].position", pr.position, dim)
+        if self.inflow or self.outflow:
+            self._check_open_boundaries()
         return self
+
+    def _check_open_boundaries(self) -> None:
+        """What a section must be by itself; where it lies (domain, walls, other sections)
+        is checked with the geometry (open_boundaries.check_sections)."""
+        dim = self.dim
+        first = "inflow[0]" if self.inflow else "outflow[0]"
+        if dim != 2:
+            raise Invalid(first, "open boundaries are 2D only (for now)")
+        if any(self.domain.periodic):
+            raise Invalid(first, "open boundaries expect a domain without periodic axes")
+        if self.time.relaxation > 0.0:
+            raise Invalid(first, "open boundaries expect time.relaxation = 0 (a relaxation "
+                          "would move and then stop the buffers)")
+        if self.physics.wall_pressure != "extrapolate":
+            raise Invalid(first, "open boundaries expect physics.wall_pressure = 'extrapolate'")
+        for k, w in enumerate(self.walls):
+            if w.motion is not None:
+                raise Invalid(f"walls[{k}].motion", "moving walls and open boundaries in one "
+                              "case are not supported yet")
+        l0 = self.particles.l0
+        for name, sections in (("inflow", self.inflow), ("outflow", self.outflow)):
+            for k, s in enumerate(sections):
+                key = f"{name}[{k}]"
+                for field in ("start", "end", "normal"):
+                    _dims(f"{key}.{field}", getattr(s, field), dim)
+                t = [b - a for a, b in zip(s.start, s.end)]
+                length = math.hypot(*t)
+                if length < l0:
+                    raise Invalid(f"{key}.end", f"expected a section at least l0 = {l0:g} m "
+                                  f"long, got {length:g} m")
+                nn = math.hypot(*s.normal)
+                if nn == 0.0:
+                    raise Invalid(f"{key}.normal", "expected a non-zero normal")
+                if abs(t[0] * s.normal[0] + t[1] * s.normal[1]) > 1e-6 * length * nn:
+                    raise Invalid(f"{key}.normal", f"expected a normal perpendicular to the "
+                                  f"section {s.start}..{s.end}, got {s.normal}")
+                if name == "inflow" and s.depth is not None:
+                    rise = abs(s.end[1] - s.start[1])
+                    if s.depth > rise * (1 + 1e-9):
+                        raise Invalid(f"{key}.depth", f"expected a depth within the section "
+                                      f"(its height is {rise:g} m), got {s.depth:g} m")
+                    if s.depth < l0:
+                        raise Invalid(f"{key}.depth", f"expected a depth of at least l0 = "
+                                      f"{l0:g} m, got {s.depth:g} m")
 
     def _check_motion(self, k: int, w) -> None:
         _dims(f"walls[{k}].motion.velocity", w.motion.velocity, self.dim)

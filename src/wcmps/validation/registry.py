@@ -36,6 +36,8 @@ class Validation:
     quick: tuple[str, ...] = ()
     # full runs only: (the user's overrides) -> overrides applied before them
     setup: Callable[[tuple[str, ...]], list[str]] | None = None
+    # () -> a callable run after every step (Simulation.on_step), e.g. to record a series
+    monitor: Callable[[], Callable] | None = None
 
 
 def metric(value: float, tolerance: float, upper: bool = True) -> dict:
@@ -43,7 +45,7 @@ def metric(value: float, tolerance: float, upper: bool = True) -> dict:
     return {"value": float(value), "tolerance": tolerance, "pass": ok}
 
 
-def simulate(case_file: Path, out: Path, overrides: list[str]) -> Simulation:
+def simulate(case_file: Path, out: Path, overrides: list[str], on_step=None) -> Simulation:
     case = load_case(case_file, overrides)
     model = Model(case, str(case_file))
     out.mkdir(parents=True, exist_ok=True)
@@ -51,6 +53,7 @@ def simulate(case_file: Path, out: Path, overrides: list[str]) -> Simulation:
         f.unlink()
     sim = Simulation(model, out, str(case_file))
     sim.overrides = list(overrides)  # so that comparison runs of a validation keep them
+    sim.on_step = on_step
     sim.prepare()
     sim.run()
     snapshot(model, out / "snapshot_final.png")
@@ -571,6 +574,82 @@ def _lobovsky(sim, out: Path, quick: bool) -> dict:
     return metrics
 
 
+# -- open channel (method.md §14) ---------------------------------------------------------
+class ChannelMonitor:
+    """Every step: the accounting identity (§14.3) against the fluid present. Every 0.02 s
+    after the start-up (``START`` s): the discharge through x = 1.35 m (Σ u_x l0² / width of
+    the 0.1 m window around it), the depth in 0.1 m bins along the channel (the top fluid
+    particle + l0/2) and the fluid count."""
+
+    START = 2.0
+
+    def __init__(self):
+        self.steps = 0
+        self.broken = 0
+        self.next = self.START
+        self.t, self.q, self.n, self.h = [], [], [], []
+
+    def __call__(self, m) -> None:
+        self.steps += 1
+        acc = m.accounting()
+        if any(a["initial"] + a["entered"] - a["left"] - a["removed"] != a["present"]
+               for a in acc.values()):
+            self.broken += 1
+        if m.time < self.next:
+            return
+        self.next += 0.02
+        P = m.particles
+        f = P.kind == FLUID
+        x, u = P.x[f], P.u[f]
+        window = (x[:, 0] > 1.3) & (x[:, 0] < 1.4)
+        self.q.append(float(u[window, 0].sum()) * m.l0**2 / 0.1)
+        edges = np.arange(0.1, 1.41, 0.1)
+        b = np.digitize(x[:, 0], edges) - 1
+        h = np.full(len(edges) - 1, np.nan)
+        for k in range(len(h)):
+            sel = b == k
+            if sel.any():
+                h[k] = x[sel, 1].max() + 0.5 * m.l0
+        self.h.append(h)
+        self.t.append(m.time)
+        self.n.append(int(f.sum()))
+
+
+def _open_channel(sim, out: Path, quick: bool) -> dict:
+    mon: ChannelMonitor = sim.on_step
+    m = sim.model
+    q_in = sum(d["discharge_m2_s"] for d in m.open.describe() if "discharge_m2_s" in d)
+    q = float(np.mean(mon.q))
+    h = np.nanmean(np.array(mon.h), axis=0)
+    n = np.array(mon.n, float)
+    metrics = {
+        "discharge_rel_error": metric(abs(q - q_in) / q_in, 0.03),
+        "depth_rel_variation": metric(float(np.max(np.abs(h - h.mean())) / h.mean()), 0.03),
+        "count_rel_variation": metric(float(np.max(np.abs(n - n.mean())) / n.mean()), 0.01),
+        "accounting_exact": metric(float(mon.broken), 0.0),
+        "window_s": [mon.t[0], mon.t[-1]], "discharge_in_m2_s": q_in,
+        "discharge_out_m2_s": q, "depth_mean_m": float(h.mean()),
+        "depth_by_bin_m": h.round(5).tolist(), "fluid_mean": float(n.mean()),
+        "steps_checked": mon.steps, "accounting": m.accounting(),
+    }
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        fig, ax = plt.subplots(1, 2, figsize=(9, 3.2))
+        ax[0].plot(mon.t, mon.q, lw=0.8, label="x = 1.35 m")
+        ax[0].axhline(q_in, color="k", ls="--", label="inflow")
+        ax[0].set_xlabel("t (s)"), ax[0].set_ylabel("q (m²/s)"), ax[0].legend()
+        ax[1].plot(np.arange(0.15, 1.4, 0.1)[: len(h)], h, "o-")
+        ax[1].set_xlabel("x (m)"), ax[1].set_ylabel("mean depth (m)")
+        fig.tight_layout()
+        fig.savefig(out / "open_channel.png", dpi=110)
+        plt.close(fig)
+    except Exception:  # plots are a convenience
+        pass
+    return metrics
+
+
 CASES: dict[str, Validation] = {
     "hydrostatic": Validation("V1 still water in a 2D tank (pressure vs rho g z)", "hydrostatic.toml",
                               _hydrostatic, ("time.end=1.0", "particles.l0=0.02")),
@@ -595,6 +674,10 @@ CASES: dict[str, Validation] = {
                                 "koshizuka_oka.toml", _koshizuka_oka, ("particles.l0=0.0146",)),
     "lobovsky": Validation("V3 dam break, wall pressure and water levels vs Lobovsky 2014",
                            "lobovsky.toml", _lobovsky, ("particles.l0=0.02",)),
+    "open_channel": Validation(
+        "Open channel fed by an inflow, drained by an outflow with a level (method.md §14): "
+        "discharge, depth, particle count, accounting", "open_channel.toml", _open_channel,
+        ("time.end=3.0",), monitor=ChannelMonitor),
 }
 
 
@@ -606,7 +689,7 @@ def run(name: str, out: Path, quick: bool = False, overrides: tuple[str, ...] = 
     v = CASES[name]
     case_file = cases_dir() / v.case
     first = list(v.quick) if quick else (v.setup(tuple(overrides)) if v.setup else [])
-    sim = simulate(case_file, out, first + list(overrides))
+    sim = simulate(case_file, out, first + list(overrides), v.monitor() if v.monitor else None)
     metrics = v.evaluate(sim, out, quick)
     passed = all(mv.get("pass", True) for mv in metrics.values() if isinstance(mv, dict))
     result = {"case": name, "pass": passed, "metrics": metrics,
