@@ -579,14 +579,20 @@ class ChannelMonitor:
     """Every step: the accounting identity (§14.3) against the fluid present. Every 0.02 s
     after the start-up (``START`` s): the discharge through x = 1.35 m (Σ u_x l0² / width of
     the 0.1 m window around it), the depth in 0.1 m bins along the channel (the top fluid
-    particle + l0/2) and the fluid count."""
+    particle + l0/2) and the fluid count.
 
-    START = 2.0
+    The start-up: the fill starts at the outflow's level, 2.7 mm below the depth the channel
+    settles to, and fills up by about 90 particles, overshooting; the discharge near the
+    outlet reaches the inflow's at about 5 s (a wave against the flow, √(gh) − U = 0.5 m/s,
+    crosses the 1.5 m channel in 3 s: two crossings). So the window starts at 6 s (half the
+    run in a shorter one, ``--quick``)."""
+
+    START = 6.0
 
     def __init__(self):
         self.steps = 0
         self.broken = 0
-        self.next = self.START
+        self.next = None
         self.t, self.q, self.n, self.h = [], [], [], []
 
     def __call__(self, m) -> None:
@@ -595,6 +601,8 @@ class ChannelMonitor:
         if any(a["initial"] + a["entered"] - a["left"] - a["removed"] != a["present"]
                for a in acc.values()):
             self.broken += 1
+        if self.next is None:
+            self.next = min(self.START, 0.5 * m.case.time.end)
         if m.time < self.next:
             return
         self.next += 0.02
@@ -631,6 +639,7 @@ def _open_channel(sim, out: Path, quick: bool) -> dict:
         "discharge_out_m2_s": q, "depth_mean_m": float(h.mean()),
         "depth_by_bin_m": h.round(5).tolist(), "fluid_mean": float(n.mean()),
         "steps_checked": mon.steps, "accounting": m.accounting(),
+        "fluid_count_every_0.5s": [int(c) for c in n[::25]],
     }
     try:
         import matplotlib
