@@ -202,6 +202,14 @@ def test_restart_refuses_to_change_the_particle_set(finished, capsys, override, 
     assert (finished / "case.resolved.toml").read_text() == before
 
 
+def test_a_refused_restart_from_an_older_checkpoint_removes_nothing(finished):
+    kept = list_checkpoints(finished / "checkpoints")
+    assert len(kept) >= 2
+    assert run_cli("restart", finished, "--from", kept[0][0], "--set", "particles.l0=0.01",
+                   "-q") == 2
+    assert list_checkpoints(finished / "checkpoints") == kept
+
+
 def test_restart_may_change_the_end_and_the_outputs(finished):
     assert run_cli("restart", finished, "--end", "0.04", "--set", "output.vtk_interval=0.005",
                    "-q") == 0

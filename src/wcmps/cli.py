@@ -289,7 +289,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("case")
     r.add_argument("-o", "--output", required=True, help="output folder OUT")
     r.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a key")
-    r.add_argument("--threads", type=_positive_int, help="compute threads (default: all cores)")
+    r.add_argument("--threads", type=_positive_int,
+                   help="compute threads (default: measured while it runs, threads.py)")
     r.add_argument("--overwrite", action="store_true", help="replace a run already in OUT")
     r.add_argument("--allow-large", action="store_true", help=ALLOW_LARGE)
     r.add_argument("-q", "--quiet", action="store_true")

@@ -85,14 +85,16 @@ class _CompileServer:
 
     A kernel compiled in the process that runs it can round differently from the same
     kernel loaded from the cache by a later process (with ``fastmath``, `koshizuka_oka` and
-    `poiseuille` states apart in the last bits after 200 steps): the compiling process also
-    registers the loop bodies it compiled on their own, and its calls can reach those rather
-    than the copies inside the cached code. So this process never compiles a wcmps kernel:
+    `poiseuille` states apart in the last bits after 200 steps). Measured, not explained:
+    not the hash seed, not the heap, and re-loading the kernel from its file inside the
+    compiling process did not help, so something else the compiling process holds differs.
+    So this process never compiles a wcmps kernel:
     on a cache miss it asks the child to compile the kernel for the same argument types,
     then loads it from the cache like any later run. One child serves the whole process."""
 
     def __init__(self):
         self.proc: subprocess.Popen | None = None
+        atexit.register(self.close)
 
     def compile(self, origin: tuple, sig: tuple) -> None:
         if self.proc is None or self.proc.poll() is not None:
@@ -102,7 +104,6 @@ class _CompileServer:
                                           "c._serve()"],
                                          stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                          env=env)
-            atexit.register(self.close)
         data = pickle.dumps((origin, sig))
         self.proc.stdin.write(struct.pack("<Q", len(data)) + data)
         self.proc.stdin.flush()
@@ -144,6 +145,14 @@ def _resolve(origin: tuple):
     return obj.copies[geometry] if geometry is not None else obj
 
 
+def _in_cache(dispatcher, sig) -> bool:
+    """Whether the cache's index lists ``sig`` (and is current): the check Numba's own load
+    makes, without loading the kernel, which Numba then does."""
+    cache = dispatcher._cache
+    key = cache._index_key(sig, dispatcher.targetctx.codegen())
+    return key in cache._cache_file._load_index()
+
+
 def _compile_from_cache_only() -> None:
     """Route this process's compiles of wcmps kernels through the compiling child."""
     from numba.core import sigutils
@@ -161,10 +170,8 @@ def _compile_from_cache_only() -> None:
             args, _ = sigutils.normalize_signature(sig)
             if tuple(args) not in self.overloads:
                 origin = origin_of(self)
-        if origin is not None:
-            hit = self._cache.load_overload(sig, self.targetctx)
-            if hit is None:
-                _server.compile(origin, sig)
+        if origin is not None and not _in_cache(self, sig):
+            _server.compile(origin, sig)
         return compile_(self, sig)  # a cache hit now, but for kernels the child cannot find
 
     Dispatcher.compile = compile

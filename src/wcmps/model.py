@@ -265,10 +265,8 @@ class Model:
         P = self.particles
         if self.case.numerics.escaped == "remove":
             self._remove_escaped()
-        if self.open and self.open.exchange(P):  # §14: particles in and out
-            self._scratch()
-            if hasattr(self, "_dummy_map"):
-                self._refresh_boundary_rows()
+        if self.open:
+            self.open.exchange(P)  # §14: particles in and out
         try:
             order, cell_start = self.nlist.sort_order(P.x)
             P.permute(order)
@@ -280,15 +278,7 @@ class Model:
                          f"(domain {self.case.domain.min}..{self.case.domain.max}); e.g. id "
                          f"{int(P.id[k])} at {P.x[k].round(4).tolist()} with velocity "
                          f"{P.u[k].round(3).tolist()} m/s") from None
-        self.force_rebuild = False
-        self._update_pressure_scratch()  # pk is scratch: not permuted with the particles
-        self._refresh_fluid_rows()
-        if hasattr(self, "_dummy_map"):
-            self._refresh_boundary_rows()
-        if self.open:
-            self.open.refresh_rows(P)
-            if hasattr(self, "n_const") and len(self.n_const) < P.n:  # no walls to size it
-                self.n_const = np.zeros(P.n)
+        self._after_build()
 
     def _rebuild_as_at(self, x_built: np.ndarray) -> None:
         """The neighbour list of the last build from its positions, the rows as they are: they
@@ -299,9 +289,18 @@ class Model:
             raise CaseError("<checkpoint>", "x_built", f"expected {P.x.shape} positions, got "
                             f"{x_built.shape}")
         self.nlist.build(np.ascontiguousarray(x_built), P.kind)
+        self._after_build()
+
+    def _after_build(self) -> None:
+        """Everything indexed by row, once the list is built: the rows were sorted, and spray
+        removal or open boundaries may have changed their number."""
+        P = self.particles
+        if self.xs.shape[0] != P.n:
+            self._scratch()
         self.force_rebuild = False
-        self._update_pressure_scratch()
+        self._update_pressure_scratch()  # pk is scratch: not permuted with the particles
         self._refresh_fluid_rows()
+        self._refresh_boundary_rows()
         if self.open:
             self.open.refresh_rows(P)
 
@@ -324,10 +323,7 @@ class Model:
         if outside.any():
             self.removed += int(outside.sum())
             self.removed_by_phase += np.bincount(P.phase[outside], minlength=2)[:2]
-            P.compact(~outside)
-            self._scratch()
-            if hasattr(self, "_dummy_map"):
-                self._refresh_boundary_rows()
+            P.compact(~outside)  # rebuild() refreshes what is indexed by row
 
     # -- time step ----------------------------------------------------------------------
     def _extremes(self) -> tuple[float, float, float]:

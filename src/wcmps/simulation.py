@@ -217,25 +217,23 @@ class Simulation:
     def resume(cls, case, out: Path, file: str, step: int | None = None) -> "Simulation":
         """The run in ``out`` from its newest readable checkpoint (or the one at ``step``),
         continued exactly: the same bits as if it had never stopped. Checkpoints after the
-        one taken are removed (the run writes them again)."""
+        one taken are removed: the run writes them again."""
         folder = out / "checkpoints"
         gone = clean_temporaries(out)
         if gone:
             log.info("removed %d temporary file(s) of an interrupted write", len(gone))
-        if step is not None:
-            later = [p for s, p in list_checkpoints(folder) if s > step]
-            if not any(s == step for s, _ in list_checkpoints(folder)):
-                kept = ", ".join(str(s) for s, _ in list_checkpoints(folder)) or "none"
-                raise CaseError(str(folder), None, f"no checkpoint at step {step} (kept: {kept})")
-            for p in later:
-                p.unlink()
-        found = latest_good_checkpoint(folder, warn=log.warning)
+        kept = list_checkpoints(folder)
+        if step is not None and step not in [s for s, _ in kept]:
+            names = ", ".join(str(s) for s, _ in kept) or "none"
+            raise CaseError(str(folder), None, f"no checkpoint at step {step} (kept: {names})")
+        # the newest that reads back, up to ``step``; newer ones that do not are set aside
+        found = latest_good_checkpoint(folder, warn=log.warning, upto=step)
         if found is None:
             raise CaseError(str(folder), None, "no readable checkpoint to restart from")
         path, arrays, attrs = found
-        _check_particle_set(case, attrs, path)
-        for _, p in list_checkpoints(folder):
-            if p.name > path.name:
+        _check_particle_set(case, attrs, path)  # before anything is removed
+        for s, p in kept:
+            if p.name > path.name and p.exists():
                 p.unlink()
         probes = arrays.pop("probes")
         x_built = arrays.pop("x_built", None)

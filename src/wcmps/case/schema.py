@@ -49,6 +49,15 @@ class Model(BaseModel):
     model_config = ConfigDict(extra="forbid", validate_assignment=True)
 
 
+class _Box(Model):
+    """A table with the corners ``min`` and ``max`` of a box (a fill, a tank, a solid)."""
+
+    @model_validator(mode="after")
+    def _max_above_min(self):
+        _ordered(self.min, self.max)
+        return self
+
+
 class CaseInfo(Model):
     """[case] Identity of the case."""
 
@@ -295,7 +304,7 @@ class TimeCfg(Model):
     )
 
 
-class FluidBox(Model):
+class FluidBox(_Box):
     """A box of fluid on the lattice (particle centres at l0/2 from its faces)."""
 
     shape: Literal["box"] = "box"
@@ -303,11 +312,6 @@ class FluidBox(Model):
     max: Vec
     phase: Literal["water", "sediment"] = "water"
     velocity: Vec | None = Field(None, description="Initial velocity (m/s); default at rest.")
-
-    @model_validator(mode="after")
-    def _check(self) -> "FluidBox":
-        _ordered(self.min, self.max)
-        return self
 
 
 class FluidPolygon(Model):
@@ -376,7 +380,7 @@ def _motion_field():
     return Field(None, description="Prescribed motion ([walls.motion]); default: at rest.")
 
 
-class Tank(Model):
+class Tank(_Box):
     """Walls around the box [min, max] (inner faces), open at the top unless told otherwise."""
 
     type: Literal["tank"] = "tank"
@@ -385,24 +389,14 @@ class Tank(Model):
     open_top: Bool = True
     motion: WallMotion | None = _motion_field()
 
-    @model_validator(mode="after")
-    def _check(self) -> "Tank":
-        _ordered(self.min, self.max)
-        return self
 
-
-class WallBox(Model):
+class WallBox(_Box):
     """A solid box: boundary layers fill it inwards from its faces."""
 
     type: Literal["box"] = "box"
     min: Vec
     max: Vec
     motion: WallMotion | None = _motion_field()
-
-    @model_validator(mode="after")
-    def _check(self) -> "WallBox":
-        _ordered(self.min, self.max)
-        return self
 
 
 class Polyline(Model):

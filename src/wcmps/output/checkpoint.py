@@ -222,11 +222,14 @@ def prune_checkpoints(folder: os.PathLike | str, keep: int) -> list[Path]:
     return doomed
 
 
-def latest_good_checkpoint(folder: os.PathLike | str, warn=None):
-    """The newest checkpoint in ``folder`` that reads back, as ``(path, arrays, attrs)``, or
-    None. Each newer one that does not read is renamed ``*.corrupt`` (so that it is neither
-    tried nor counted again) and reported through ``warn(message)``."""
-    for _, path in reversed(list_checkpoints(folder)):
+def latest_good_checkpoint(folder: os.PathLike | str, warn=None, upto: int | None = None):
+    """The newest checkpoint in ``folder`` (at step ``upto`` or before, if given) that reads
+    back, as ``(path, arrays, attrs)``, or None. Each newer one that does not read is renamed
+    ``*.corrupt`` (so that it is neither tried nor counted again) and reported through
+    ``warn(message)``."""
+    for step, path in reversed(list_checkpoints(folder)):
+        if upto is not None and step > upto:
+            continue
         try:
             arrays, attrs = load_checkpoint(path)
         except CheckpointError as e:
