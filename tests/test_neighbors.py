@@ -3,7 +3,7 @@
 import numpy as np
 from hypothesis import given, settings, strategies as st
 
-from wcmps.neighbors import NeighborList, brute_force_pairs, make_grid
+from wcmps.neighbors import NeighborList, brute_force_pairs, largest_body, make_grid
 
 
 @settings(max_examples=40, deadline=None)
@@ -147,3 +147,34 @@ def test_sweeps_sum_over_the_nearest_periodic_image(n, dim, periodic, seed):
     r = np.sqrt((d**2).sum(-1))
     np.fill_diagonal(r, re)
     assert np.allclose(nd, weight_np(r, re).sum(1), rtol=0, atol=1e-12)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(1, 200), st.sampled_from([2, 3]), st.integers(0, 2**31 - 1),
+       st.floats(0.02, 0.2))
+def test_largest_body_equals_the_brute_force_components(n, dim, seed, link):
+    """The linked sets are the connected components of the graph of pairs closer than
+    ``link`` (a breadth-first search over the brute-force pairs), the largest one first found
+    on a tie."""
+    rng = np.random.default_rng(seed)
+    x = rng.random((n, dim))
+    adj = {i: [] for i in range(n)}
+    for i, j in brute_force_pairs(x, link):
+        adj[i].append(j)
+    label = -np.ones(n, int)
+    for s in range(n):
+        if label[s] < 0:
+            label[s], todo = s, [s]
+            while todo:
+                for j in adj[todo.pop()]:
+                    if label[j] < 0:
+                        label[j] = s
+                        todo.append(j)
+    want = label == np.bincount(label).argmax()
+    assert np.array_equal(largest_body(x, link), want)
+
+
+def test_largest_body_leaves_out_a_point_a_gap_away():
+    line = np.array([[0.0, 0.0], [0.01, 0.0], [0.02, 0.001], [0.05, 0.0]])
+    assert largest_body(line, 0.015).tolist() == [True, True, True, False]
+    assert largest_body(line, 0.031).all()

@@ -331,3 +331,23 @@ def test_read_vtu_round_trip(tmp_path):
     np.testing.assert_array_equal(got["p"], data["p"])
     np.testing.assert_array_equal(got["kind"], data["kind"])
     np.testing.assert_array_equal(got["u"][:, :2], data["u"])
+
+
+def test_front_probe_skips_grains_apart_from_the_body():
+    """The dry column of V5 with a clump of 2 x 2 grains on the floor 4 l0 ahead of it: the
+    wall particles and each other give the lower two more than n0/2 (what the front used to
+    ask: it put the front at the clump, 0.125 m), and the front is still the column's edge,
+    x = 0.1 m."""
+    from conftest import CASES
+    from wcmps.case.loader import load_case
+    from wcmps.model import Model
+    from wcmps.output.probes import Probes
+    from wcmps.particles import FLUID
+
+    grains = "{min=[0.115,0.0],max=[0.125,0.01],phase='sediment'}"
+    column = "{min=[0.0,0.0],max=[0.1,0.1],phase='sediment'}"
+    m = Model(load_case(CASES / "granular_collapse.toml", [f"fluid=[{column},{grains}]"]))
+    f = m.particles.kind == FLUID
+    clump = m.particles.x[f, 0] > 0.11
+    assert clump.sum() == 4 and (m.particles.nd[f][clump] > 0.5 * m.n0).any()
+    assert Probes(m).front_x() == pytest.approx(0.1, abs=1e-9)

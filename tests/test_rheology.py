@@ -69,3 +69,49 @@ def test_dilute_weakening():
     assert dilute_scale(0.6, 0.2) == 0.0
     assert dilute_scale(0.6, 1.0) == 0.6
     assert dilute_scale(0.6, 0.625) == pytest.approx(math.tan(math.atan(0.6) * 0.5))
+
+
+def test_the_bagnold_profile_carries_the_weight_of_the_layer_above():
+    """The exact incline solution of `wcmps validate granular_incline` against the code's μ(I)
+    viscosity (§9.2–9.4, dry): with γ̇ = du/dy of the profile (|E| = γ̇/2) and p_s = ρ_bulk
+    g cosθ (h − y), the stress η γ̇ is the weight's shear component ρ_bulk g sinθ (h − y)."""
+    import numpy as np
+
+    from conftest import CASES
+    from wcmps.case.loader import load_case
+    from wcmps.physics.rheology import mu_i_viscosity
+    from wcmps.validation.incline import RUNS, bagnold
+
+    sed = load_case(CASES / "granular_incline.toml").materials.sediment
+    rho_bulk = sed.packing * sed.grain_density
+    for deg, h in RUNS:
+        th = math.radians(deg)
+        y = np.linspace(0.0, 0.95 * h, 60)
+        dy = 1e-7
+        gd = (bagnold(y + dy, h, th, sed) - bagnold(y - dy, h, th, sed)) / (2 * dy)
+        p_s = rho_bulk * 9.81 * math.cos(th) * (h - y)
+        tau = np.array([2 * mu_i_viscosity(0.5 * g, p, sed.diameter, sed.mu1, sed.mu2, sed.i0,
+                                           sed.regularization_m, sed.grain_density,
+                                           sed.k_gamma, 1e12) * 0.5 * g
+                        for g, p in zip(gd, p_s)])
+        np.testing.assert_allclose(tau, rho_bulk * 9.81 * math.sin(th) * (h - y), rtol=1e-6)
+
+
+def test_the_incline_judge_passes_the_exact_profile_and_fails_a_slow_one():
+    import numpy as np
+
+    from conftest import CASES
+    from wcmps.case.loader import load_case
+    from wcmps.validation.incline import ProfileMonitor, bagnold, judge
+
+    sed = load_case(CASES / "granular_incline.toml").materials.sediment
+    th, h, l0 = math.radians(23.0), 0.04, 0.002
+    yc = (np.arange(20) + 0.5) * l0
+    for factor, ok in ((1.0, True), (0.85, False)):
+        mon = ProfileMonitor(h)
+        for k in range(50):
+            mon.profiles.append(factor * bagnold(yc, h, th, sed))
+            mon.surface.append(factor * float(bagnold(h - 0.5 * l0, h, th, sed)))
+            mon.energy.append(1.0 - (1 - factor) * k / 49)
+        r = judge(mon, th, sed, l0)
+        assert all(v["pass"] == ok for v in r.values() if "pass" in v), r

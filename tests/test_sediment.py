@@ -54,7 +54,7 @@ def test_volume_fraction_and_blended_density():
 
 
 @pytest.mark.parametrize("mode", ["column_buoyant", "total_minus_hydrostatic", "total",
-                                  "column_overburden"])
+                                  "column_overburden", "column_mass"])
 def test_effective_pressure_of_a_hydrostatic_bed(mode):
     m = Model(bed_case(**{"physics.effective_pressure": f"'{mode}'"}))
     hydrostatic_state(m)
@@ -68,6 +68,7 @@ def test_effective_pressure_of_a_hydrostatic_bed(mode):
     expected = {"column_buoyant": (RHO_SAT - RHO_W) * G * depth,
                 "total_minus_hydrostatic": (RHO_SAT - RHO_W) * G * depth,
                 "column_overburden": (RHO_SAT - RHO_W) * G * depth,
+                "column_mass": (RHO_SAT - RHO_W) * G * depth,
                 "total": RHO_W * G * 0.1 + RHO_SAT * G * depth}[mode]
     if mode != "column_buoyant":
         np.testing.assert_allclose(P.p_s[sel], expected, rtol=1e-9)
@@ -205,3 +206,25 @@ def test_the_effective_pressure_follows_the_gravity_acting_now():
     deep = full > 100.0
     assert deep.sum() > 100
     np.testing.assert_allclose(P.p_s[deep], 0.5 * full[deep], rtol=1e-12)
+
+
+def test_geostatic_pressure_is_the_weight_above_even_when_the_top_row_sinks():
+    """column_mass in a dry column (ρ_sat g d): on the lattice d is the depth below the
+    fill's top, in every column, the last one holding one particle per row (a fill 19 l0
+    wide in columns of 2 l0) too; when the top row sinks l0/4 into the one below (as the
+    free-surface rule lets it), the grains below still carry its whole weight."""
+    fill = "fluid=[{min=[0.0,0.0],max=[0.095,0.1],phase='sediment'}]"
+    m = Model(load_case(CASES / "granular_collapse.toml",
+                        [fill, "physics.effective_pressure='column_mass'"]))
+    P = m.particles
+    sed = (P.kind == FLUID) & (P.phase == SEDIMENT)
+    rho_bulk = m.case.materials.sediment.saturated_density(m.case.materials.water.density)
+    z = P.x[:, 1]
+    m.update_materials()
+    np.testing.assert_allclose(P.p_s[sed], rho_bulk * G * (0.1 - z[sed]), rtol=1e-12)
+    top = sed & np.isclose(z, 0.1 - 0.5 * m.l0)
+    below = sed & (z < 0.1 - 2 * m.l0)
+    want = P.p_s[below].copy()
+    P.x[top, 1] -= 0.25 * m.l0
+    m.update_materials()
+    np.testing.assert_allclose(P.p_s[below], want, rtol=1e-12)

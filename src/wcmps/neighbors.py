@@ -388,3 +388,74 @@ def brute_force_pairs(x: np.ndarray, cutoff: float, box=None, periodic=None) -> 
     r2 = (d**2).sum(-1)
     i, j = np.nonzero(r2 < cutoff**2)
     return {(a, b) for a, b in zip(i.tolist(), j.tolist()) if a != b}
+
+
+@njit(cache=True)
+def _root(parent, i):
+    while parent[i] != i:
+        parent[i] = parent[parent[i]]
+        i = parent[i]
+    return i
+
+
+@njit(cache=True)
+def _linked_labels(x, link, dim):
+    """Union-find over the pairs closer than ``link``, found in cells ``link`` wide: each
+    point's label is the smallest index of its linked set."""
+    n = x.shape[0]
+    parent = np.arange(n)
+    if n == 0:
+        return parent
+    nc = np.ones(3, dtype=np.int64)
+    c = np.zeros((n, 3), dtype=np.int64)
+    for d in range(dim):
+        lo = x[:, d].min()
+        for i in range(n):
+            c[i, d] = int((x[i, d] - lo) / link)
+            nc[d] = max(nc[d], c[i, d] + 1)
+    key = c[:, 0] + nc[0] * (c[:, 1] + nc[1] * c[:, 2])
+    first = np.zeros(nc[0] * nc[1] * nc[2] + 1, dtype=np.int64)
+    for i in range(n):
+        first[key[i] + 1] += 1
+    first = np.cumsum(first)
+    fill = first[:-1].copy()
+    order = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        order[fill[key[i]]] = i
+        fill[key[i]] += 1
+    reach_z = 1 if dim == 3 else 0
+    link2 = link * link
+    for i in range(n):
+        for dz in range(-reach_z, reach_z + 1):
+            for dy in range(-1, 2):
+                for dx in range(-1, 2):
+                    cx, cy, cz = c[i, 0] + dx, c[i, 1] + dy, c[i, 2] + dz
+                    if (cx < 0 or cy < 0 or cz < 0 or cx >= nc[0] or cy >= nc[1]
+                            or cz >= nc[2]):
+                        continue
+                    k = cx + nc[0] * (cy + nc[1] * cz)
+                    for jj in range(first[k], first[k + 1]):
+                        j = order[jj]
+                        if j <= i:
+                            continue
+                        s = 0.0
+                        for d in range(dim):
+                            r = x[i, d] - x[j, d]
+                            s += r * r
+                        if s < link2:
+                            a, b = _root(parent, i), _root(parent, j)
+                            if a != b:
+                                parent[max(a, b)] = min(a, b)
+    for i in range(n):
+        parent[i] = _root(parent, i)
+    return parent
+
+
+def largest_body(x: np.ndarray, link: float) -> np.ndarray:
+    """Mask of the largest set of points joined by chains of links shorter than ``link``
+    (the first such set on a tie): the connected body of a fluid, without the drops and lone
+    grains apart from it. Periodic directions are not joined across."""
+    if len(x) == 0:
+        return np.zeros(0, dtype=bool)
+    labels = _linked_labels(np.ascontiguousarray(x, dtype=np.float64), float(link), x.shape[1])
+    return labels == np.bincount(labels).argmax()

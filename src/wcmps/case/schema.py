@@ -264,12 +264,14 @@ class Physics(Model):
         "compressibility noise in static zones (§7)."
     )
     effective_pressure: Literal["column_buoyant", "total_minus_hydrostatic", "total",
-                                "column_overburden"] = Field(
+                                "column_overburden", "column_mass"] = Field(
         "column_buoyant",
         description="Granular pressure p_s in the rheology (§8): buoyant share of the overburden "
         "below the bed surface of each vertical column, total minus the hydrostatic pore "
         "pressure below the column's water surface, the smoothed total pressure, or [C] the "
-        "geostatic weight of the sediment above in the column (no pressures used).",
+        "geostatic weight of the sediment above in the column (no pressures used), its depth "
+        "the height to the column's bed surface (column_overburden) or counted by the mass "
+        "above (column_mass: not lowered when the top row sinks into the one below).",
     )
     column_width: PositiveFloat = Field(
         2.0, description="Width of the vertical columns of §8.2, in units of l0."
@@ -567,7 +569,9 @@ class Output(Model):
     level_probes: list[LevelProbe] = Field(default_factory=list)
     bed_probes: list[BedProbe] = Field(default_factory=list)
     front: Bool = Field(False, description="Record the leading-edge x of the water (of the "
-                        "sediment without water).")
+                        "sediment without water): the foremost particle with n > n0/2 of "
+                        "the body, the largest set of the phase's particles joined by gaps "
+                        "below 1.5 l0 (drops and lone grains apart from it do not count).")
     energy: Bool = Field(False, description="Record the fluid kinetic energy (J, per m in 2D).")
     phase_speeds: Bool = Field(False, description="Record the largest speed of each phase.")
     accounting: Bool = Field(

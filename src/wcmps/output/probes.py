@@ -5,7 +5,12 @@ from __future__ import annotations
 import numpy as np
 
 from ..kernel import weight_np
+from ..neighbors import largest_body
 from ..particles import FLUID, SEDIMENT, WATER
+
+# Particles at rest sit l0 apart and √2 l0 across a diagonal; 1.5 l0 joins a compressed or
+# disordered body and no particle a clear gap away from it.
+FRONT_LINK = 1.5
 
 
 class Probes:
@@ -71,10 +76,7 @@ class Probes:
                 band &= np.abs(xb[:, 1] - bp.y) < hw
             row.append(float(xb[band, -1].max() + 0.5 * m.l0) if band.any() else float("nan"))
         if self.front:
-            # The water's front; that of the sediment in a dry granular case.
-            water = P.phase[f] == WATER
-            dense = (P.nd[f] > 0.5 * m.n0) & (water if water.any() else True)
-            row.append(float(x[dense, 0].max() + 0.5 * m.l0) if dense.any() else float("nan"))
+            row.append(self.front_x())
         if self.energy:
             row.append(m.kinetic_energy())
         if m.case.output.phase_speeds:
@@ -87,6 +89,21 @@ class Probes:
             row += [acc[ph][c] for ph in self.phases
                     for c in ("entered", "left", "removed", "present")]
         self.rows.append(row)
+
+    def front_x(self) -> float:
+        """The water's front (the sediment's in a dry granular case): the foremost particle
+        with n > n0/2 of the body, the largest set of the phase's particles joined by gaps
+        below ``FRONT_LINK`` l0, so that a drop thrown ahead or a lone grain on the floor
+        (which the wall particles alone give about 0.6 n0) is not taken for the front."""
+        m = self.model
+        P = m.particles
+        f = P.kind == FLUID
+        water = P.phase[f] == WATER
+        ph = water if water.any() else np.ones_like(water)
+        body = np.zeros_like(ph)
+        body[ph] = largest_body(P.x[f][ph], FRONT_LINK * m.l0)
+        dense = body & (P.nd[f] > 0.5 * m.n0)
+        return float(P.x[f][dense, 0].max() + 0.5 * m.l0) if dense.any() else float("nan")
 
     def array(self) -> np.ndarray:
         return np.asarray(self.rows, float).reshape(-1, len(self.columns))

@@ -18,6 +18,12 @@ half a spacing above the highest water particle.
 water, ρ_sat g d in a dry one, d the depth below the column's bed surface. The WC-MPS
 pressure vanishes wherever n < β n0, which is every particle of a granular layer thinner
 than about r_e; this estimate keeps the friction of such layers (docs/validation.md, V5).
+``column_mass`` [C] is the same with d the depth of sediment above i counted by its mass
+(``_mass_depth``): the free-surface rule lets the top row sink by about l0/4 into the one
+below it (measured on the layer of ``granular_incline.toml``), and the height to the top
+then misses that much of the overburden everywhere below; in a layer near its friction
+limit the μ(I) shear rate moves about ten times the relative error of p_s
+(docs/validation.md, "Steady granular flow down an incline").
 """
 
 from __future__ import annotations
@@ -28,7 +34,8 @@ import numpy as np
 from numba import get_num_threads, njit, prange
 
 SEDIMENT = 1
-MODES = {"column_buoyant": 0, "total_minus_hydrostatic": 1, "total": 2, "column_overburden": 3}
+MODES = {"column_buoyant": 0, "total_minus_hydrostatic": 1, "total": 2, "column_overburden": 3,
+         "column_mass": 4}
 
 
 @njit(parallel=True, cache=True)
@@ -102,6 +109,48 @@ def _bed_pressure(sediment, x, conc, p_smooth, col, ncol, vert, bed_z, l0, rho_s
 
 
 @njit(parallel=True, cache=True)
+def _mass_depth(rows, x, conc, col, first, vert, l0, span, depth):
+    """Per sediment particle i of ``rows`` (sorted by column, the column k's rows from
+    ``first[k]``), the depth of the sediment with C > 0.5 above it in its column, from its
+    mass: Σ_j S((z_j − z_i)/l0) l0^D / A, S the ramp from 0 at −½ to 1 at +½ (j level with i
+    counts half, i itself half: a lattice gives (k + ½) l0 below k rows), A the column's
+    cross-section that the sediment fills, its extent along each horizontal axis plus l0,
+    at most ``span`` (a column cut by a wall or the bed's end holds fewer particles per
+    row). Sorted by height, a column costs O(N log N)."""
+    dim = x.shape[1]
+    for k in prange(first.shape[0] - 1):
+        a, b = first[k], first[k + 1]
+        m = 0
+        z = np.empty(b - a)
+        area = 1.0
+        for d in range(dim - 1):
+            lo, hi = np.inf, -np.inf
+            for q in range(a, b):
+                i = rows[q]
+                if conc[i] > 0.5:
+                    lo = min(lo, x[i, d])
+                    hi = max(hi, x[i, d])
+            area *= min(hi - lo + l0, span[k, d]) if hi >= lo else span[k, d]
+        for q in range(a, b):
+            i = rows[q]
+            if conc[i] > 0.5:
+                z[m] = x[i, vert]
+                m += 1
+        z = np.sort(z[:m])
+        cell = l0 ** dim / area
+        for q in range(a, b):
+            i = rows[q]
+            zi = x[i, vert]
+            # the rows wholly above, then the ramp over those within half a spacing
+            lo = np.searchsorted(z, zi - 0.5 * l0)
+            hi = np.searchsorted(z, zi + 0.5 * l0)
+            s = float(m - hi)
+            for j in range(lo, hi):
+                s += (z[j] - zi) / l0 + 0.5
+            depth[i] = s * cell
+
+
+@njit(parallel=True, cache=True)
 def column_pressure(rows, x, conc, col, vert, bed_z, bed_p, water_z, mode, rho_sat,
                     rho_w, g, half, floor, p_s, wet):
     """p_s from p̃ (held in ``p_s`` on entry) per §8.3–8.4, in place, for the sediment
@@ -114,10 +163,11 @@ def column_pressure(rows, x, conc, col, vert, bed_z, bed_p, water_z, mode, rho_s
         w = water_z[c] > -np.inf
         wet[i] = w
         ps = p_s[i]
-        if mode == 3:
+        if mode >= 3:
             # Geostatic: the (buoyant) weight of the sediment above i in its column, no
-            # pressures involved.
-            ps = (rho_sat - rho_w if w else rho_sat) * g * (bed_z[c] + half - x[i, vert])
+            # pressures involved; ``column_mass`` has its depth by mass in ``p_s`` on entry.
+            depth = ps if mode == 4 else bed_z[c] + half - x[i, vert]
+            ps = (rho_sat - rho_w if w else rho_sat) * g * depth
         elif w and mode == 0:
             ps = (ps - (bed_p[c] - rho_sat * g * half)) * buoyant
         elif w and mode == 1:
@@ -139,6 +189,12 @@ class ColumnEffectivePressure:
         span = np.asarray(domain_max[: dim - 1], float) - self.lo
         self.shape = np.maximum(1, np.ceil(span / self.width).astype(np.int64))
         self.ncol = int(np.prod(self.shape))
+        # each column's extent along the horizontal axes, the last one cut at the domain's
+        # edge, in the columns' C order
+        edges = [np.minimum(self.lo[d] + self.width * np.arange(self.shape[d] + 1),
+                            domain_max[d]) for d in range(dim - 1)]
+        self.span = np.stack([a.ravel() for a in np.meshgrid(
+            *[np.diff(e) for e in edges], indexing="ij")], axis=1) if dim > 1 else np.ones((1, 0))
         self.g, self.rho_w, self.rho_sat, self.floor = g, rho_w, rho_sat, floor
         self.l0 = l0
 
@@ -160,6 +216,10 @@ class ColumnEffectivePressure:
                                        get_num_threads())
         bed_p = _bed_pressure(sediment, P.x, P.conc, P.p_s, col, self.ncol, vert, bed_z,
                               self.l0, self.rho_sat, g)
+        if self.mode == 4:
+            order = sediment[np.argsort(col[sediment], kind="stable")]
+            first = np.searchsorted(col[order], np.arange(self.ncol + 1))
+            _mass_depth(order, P.x, P.conc, col, first, vert, self.l0, self.span, P.p_s)
         wet = np.zeros(P.n, np.bool_)
         column_pressure(sediment, P.x, P.conc, col, vert, bed_z, bed_p, water_z,
                         self.mode, self.rho_sat, self.rho_w, g, 0.5 * self.l0, self.floor,

@@ -20,7 +20,7 @@ from ..model import Model
 from ..output.atomic import atomic_write_text
 from ..particles import FLUID
 from ..simulation import Simulation
-from . import overfall, seawall
+from . import incline, overfall, seawall
 from .monitor import Monitor
 
 DATA = Path(__file__).parent / "data"
@@ -36,7 +36,7 @@ class Validation:
     summary: str
     case: str
     evaluate: Callable  # (sim, out, quick) -> dict of metrics
-    quick: tuple[str, ...] = ()
+    quick: tuple[str, ...] | Callable[[], list[str]] = ()  # overrides of ``--quick``
     # full runs only: (the user's overrides) -> overrides applied before them
     setup: Callable[[tuple[str, ...]], list[str]] | None = None
     # () -> a callable run after every step (Simulation.on_step), e.g. to record a series
@@ -756,6 +756,11 @@ CASES: dict[str, Validation] = {
         "blow-up, sediment conserved exactly, sand leaving through the outflow counted",
         "overfall_sand.toml", overfall.evaluate_sand, ("time.end=0.3", "particles.l0=0.01"),
         monitor=overfall.SandMonitor),
+    "granular_incline": Validation(
+        "Steady dense granular flow down a rough incline vs the exact mu(I) (Bagnold) "
+        "profile, at 23 and 25 degrees and 20 and 40 mm deep, from the exact profile",
+        "granular_incline.toml", incline.evaluate, incline.quick, incline.setup,
+        incline.monitor_for_shipped_run),
     "seawall_scour": Validation(
         "S2 scour behind a seawall by tsunami overflow, 120 s: sediment conserved, discharge "
         "in = out, no particle lost, d_s(t) at 40, 80, 120 s, profiles and snapshots",
@@ -772,7 +777,10 @@ def run(name: str, out: Path, quick: bool = False, overrides: tuple[str, ...] = 
         raise WcmpsError(f"unknown validation case '{name}'; `wcmps validate --list` lists them")
     v = CASES[name]
     case_file = cases_dir() / v.case
-    first = list(v.quick) if quick else (v.setup(tuple(overrides)) if v.setup else [])
+    if quick:
+        first = list(v.quick() if callable(v.quick) else v.quick)
+    else:
+        first = v.setup(tuple(overrides)) if v.setup else []
     sim = simulate(case_file, out, first + list(overrides), v.monitor() if v.monitor else None)
     metrics = v.evaluate(sim, out, quick)
     return _report(name, v, out, metrics,
