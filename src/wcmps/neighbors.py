@@ -413,16 +413,7 @@ def _linked_labels(x, link, dim):
         for i in range(n):
             c[i, d] = int((x[i, d] - lo) / link)
             nc[d] = max(nc[d], c[i, d] + 1)
-    key = c[:, 0] + nc[0] * (c[:, 1] + nc[1] * c[:, 2])
-    first = np.zeros(nc[0] * nc[1] * nc[2] + 1, dtype=np.int64)
-    for i in range(n):
-        first[key[i] + 1] += 1
-    first = np.cumsum(first)
-    fill = first[:-1].copy()
-    order = np.empty(n, dtype=np.int64)
-    for i in range(n):
-        order[fill[key[i]]] = i
-        fill[key[i]] += 1
+    order, first = _counting_sort(c, nc)
     reach_z = 1 if dim == 3 else 0
     link2 = link * link
     for i in range(n):

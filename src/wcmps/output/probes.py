@@ -98,12 +98,13 @@ class Probes:
         m = self.model
         P = m.particles
         f = P.kind == FLUID
+        x = P.x[f]
         water = P.phase[f] == WATER
         ph = water if water.any() else np.ones_like(water)
         body = np.zeros_like(ph)
-        body[ph] = largest_body(P.x[f][ph], FRONT_LINK * m.l0)
+        body[ph] = largest_body(x[ph], FRONT_LINK * m.l0)
         dense = body & (P.nd[f] > 0.5 * m.n0)
-        return float(P.x[f][dense, 0].max() + 0.5 * m.l0) if dense.any() else float("nan")
+        return float(x[dense, 0].max() + 0.5 * m.l0) if dense.any() else float("nan")
 
     def array(self) -> np.ndarray:
         return np.asarray(self.rows, float).reshape(-1, len(self.columns))

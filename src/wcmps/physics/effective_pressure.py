@@ -142,10 +142,10 @@ def _mass_depth(rows, x, conc, col, first, vert, l0, span, depth):
             i = rows[q]
             zi = x[i, vert]
             # the rows wholly above, then the ramp over those within half a spacing
-            lo = np.searchsorted(z, zi - 0.5 * l0)
-            hi = np.searchsorted(z, zi + 0.5 * l0)
-            s = float(m - hi)
-            for j in range(lo, hi):
+            j0 = np.searchsorted(z, zi - 0.5 * l0)
+            j1 = np.searchsorted(z, zi + 0.5 * l0)
+            s = float(m - j1)
+            for j in range(j0, j1):
                 s += (z[j] - zi) / l0 + 0.5
             depth[i] = s * cell
 

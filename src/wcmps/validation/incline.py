@@ -67,7 +67,7 @@ class ProfileMonitor:
 
     def __init__(self, h: float):
         self.h = h
-        self.t, self.profiles, self.surface, self.energy = [], [], [], []
+        self.profiles, self.surface, self.energy = [], [], []
         self.next = None
 
     def __call__(self, m) -> None:
@@ -82,11 +82,10 @@ class ProfileMonitor:
         nb = round(self.h / m.l0)
         b = np.clip((y / m.l0).astype(int), 0, nb - 1)
         count = np.bincount(b, minlength=nb)
-        self.t.append(m.time)
         self.profiles.append(np.bincount(b, u, nb) / np.maximum(count, 1))
         top = y > np.sort(y)[-count[-1] if count[-1] else -1] - 0.5 * m.l0
         self.surface.append(float(u[top].mean()))
-        self.energy.append(float(0.5 * (P.rho[f] * (P.u[f] ** 2).sum(1)).sum() * m.l0 ** m.dim))
+        self.energy.append(m.kinetic_energy())
 
 
 def judge(mon: ProfileMonitor, theta: float, sed, l0: float) -> dict:
