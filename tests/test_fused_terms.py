@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from wcmps import stepping
+from wcmps.boundaries.wall_velocity import NO_FRAMES
 from wcmps.boundaries.walls import wall_pressure_extrapolate
 from wcmps.case.loader import case_from_dict, load_case
 from wcmps.kernel import lattice_constants, weight_np
@@ -51,8 +52,8 @@ def _viscous_acceleration(x, u, eta, rho, kind, grid, nl, re, wall_visc, nu_art)
     stepping.pressure_keys(np.zeros(n), np.full(n, c.n0), c.n0, False, pk)
     xs, us = np.zeros_like(x), np.zeros_like(x)
     stepping.predictor(x, u, pk, rho, eta, kind, nl.start, nl.nbr, re, c.n0, c.lam, dim,
-                       grid.box, grid.periodic, np.zeros(3), 1.0, 0.5, wall_visc, nu_art,
-                       xs, us, False, c.m1)
+                       grid.box, grid.periodic, np.zeros(3), 1.0, 0.5, wall_visc,
+                       NO_FRAMES, nu_art, xs, us, False, c.m1)
     return us - u, c
 
 
@@ -214,8 +215,8 @@ def test_alpha_split_gives_the_whole_pressure_gradient(dim, alpha, conservative)
     u = np.zeros_like(x)
     xs, us = np.zeros_like(x), np.zeros_like(x)
     stepping.predictor(x, u, pk, rho, np.zeros(n), kind, nl.start, nl.nbr, re, c.n0, c.lam,
-                       dim, grid.box, grid.periodic, np.zeros(3), dt, alpha, 2.0, 0.0, xs, us,
-                       conservative, c.m1)
+                       dim, grid.box, grid.periodic, np.zeros(3), dt, alpha, 2.0,
+                       NO_FRAMES, 0.0, xs, us, conservative, c.m1)
     # n and the EOS at x* as the step computes them; then p^{k+1} is set to the same linear
     # field at x* (the EOS pressure of a lattice is not linear)
     p_new = np.zeros(n)

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from wcmps import stepping
+from wcmps.boundaries.wall_velocity import NO_FRAMES
 from wcmps.kernel import lattice_constants, weight_np
 from wcmps.neighbors import NeighborList, make_grid
 
@@ -34,7 +35,7 @@ def _acceleration(x, p, nd, rho, re, conservative, dt=1e-3, skin=0.0):
     stepping.pressure_keys(p, nd, c.n0, conservative, pk)
     stepping.predictor(x, np.zeros_like(x), pk, rho, np.zeros(n), np.zeros(n, np.uint8), nl.start,
                        nl.nbr, re, c.n0, c.lam, dim, grid.box, grid.periodic, np.zeros(3), dt,
-                       0.0, 0.0, 0.0, xs, us, conservative, c.m1)
+                       0.0, 0.0, NO_FRAMES, 0.0, xs, us, conservative, c.m1)
     return us / dt, c
 
 

@@ -107,11 +107,17 @@ def test_the_incline_judge_passes_the_exact_profile_and_fails_a_slow_one():
     sed = load_case(CASES / "granular_incline.toml").materials.sediment
     th, h, l0 = math.radians(23.0), 0.04, 0.002
     yc = (np.arange(20) + 0.5) * l0
-    for factor, ok in ((1.0, True), (0.85, False)):
+    # 20 particles a row; with ``empty`` the top row's have settled into the row below
+    for factor, empty, ok in ((1.0, False, True), (1.0, True, True), (0.85, False, False)):
         mon = ProfileMonitor(h)
+        count = np.full(20, 20)
+        if empty:
+            count[-1] = 0
         for k in range(50):
-            mon.profiles.append(factor * bagnold(yc, h, th, sed))
+            mon.sums.append(count * factor * bagnold(yc, h, th, sed))
+            mon.counts.append(count)
             mon.surface.append(factor * float(bagnold(h - 0.5 * l0, h, th, sed)))
             mon.energy.append(1.0 - (1 - factor) * k / 49)
         r = judge(mon, th, sed, l0)
         assert all(v["pass"] == ok for v in r.values() if "pass" in v), r
+        assert r["profile_l2_rel"]["rows_left_empty"] == int(empty)

@@ -11,6 +11,7 @@ import numpy as np
 from .boundaries.motion import MovingWalls
 from .boundaries.open_boundaries import OpenBoundaries
 from .boundaries.wall_law import WallLaw
+from .boundaries.wall_velocity import WallVelocity
 from .boundaries.walls import WallGuard, wall_pressure_extrapolate
 from .case.geometry import build_particles
 from .case.schema import Case
@@ -22,7 +23,7 @@ from .particles import DUMMY, FLUID, SEDIMENT, WALL, WATER, Particles
 from .physics.diffusion import DELTA, classes, column_weight
 from .physics.effective_pressure import make_effective_pressure
 from .physics.eos import pressure_energy, tait_number_density
-from .physics.multiphase import material_state
+from .physics.multiphase import material_state, material_state_extrapolated
 from .physics.rheology import MuI, make_rheology
 from .physics.turbulence import SPS
 from . import stepping
@@ -84,8 +85,12 @@ class Model:
         self.rho_sat = (self.sediment.saturated_density(self.water.density)
                         if self.sediment is not None else self.water.density)
         self.sps = SPS(case.turbulence, pc.l0) if case.turbulence.model == "sps" else None
-        self.wall_visc = ph.wall_viscosity if ph.wall_velocity == "no_slip" else 0.0
+        extrapolated = ph.wall_velocity == "extrapolated"
+        # the extrapolated wall's β_ij is its viscosity factor (boundaries/wall_velocity.py)
+        self.wall_visc = {"no_slip": ph.wall_viscosity, "free_slip": 0.0,
+                          "extrapolated": 1.0}[ph.wall_velocity]
         self.guard = WallGuard(case.walls, dim, pc.boundary_layers * self.l0)
+        self.wall_velocity = WallVelocity(extrapolated, self.l0, self.re, self.guard)
         self.wall_law = None
         if ph.wall_law != "none":
             ks = ph.wall_roughness
@@ -146,6 +151,14 @@ class Model:
         self.conservative = case.physics.pressure_gradient == "conservative"
         # the enhanced scheme (physics/diffusion.py): no free-surface rule in the EOS
         self.enhanced = case.physics.scheme == "enhanced"
+        # the sweeps' copies with the extrapolated wall's factor, or without it
+        ext = self.wall_velocity.extrapolated
+        self._material_state = material_state_extrapolated if ext else material_state
+        if self.enhanced:
+            self._predictor = (stepping.predictor_diffusive_extrapolated if ext
+                               else stepping.predictor_diffusive)
+        else:
+            self._predictor = stepping.predictor_extrapolated if ext else stepping.predictor
         self.beta_eos = 0.0 if self.enhanced else case.physics.beta
         self._scratch()
         if x_built is None:
@@ -408,17 +421,17 @@ class Model:
         cons, m1 = self.conservative, self.lattice.m1
         if self.enhanced:  # with the offset's diffusive term from x^k, p^k (diffusion.py)
             classes(P.kind, P.phase, P.nd, P.noff, ph.beta * self.n0, self.cls)
-            stepping.predictor_diffusive(
+            self._predictor(
                 x, u, self.pk, P.rho, P.eta, P.kind, start, nbr, self.re, self.n0,
                 self.lattice.lam, self.dim, g.box, g.periodic, self.g, dt, ph.alpha,
-                self.wall_visc, self.nu_art, self.xs, self.us, cons, m1, p, P.nd, P.rho0,
-                self.cls, self.n0_eos, ph.c0, DELTA, self.dn)
+                self.wall_visc, self.wall_velocity.frames(self), self.nu_art, self.xs,
+                self.us, cons, m1, p, P.nd, P.rho0, self.cls, self.n0_eos, ph.c0, DELTA, self.dn)
             P.noff[:] += self.dn
         else:
-            stepping.predictor(x, u, self.pk, P.rho, P.eta, P.kind, start, nbr, self.re,
-                               self.n0, self.lattice.lam, self.dim, g.box, g.periodic, self.g,
-                               dt, ph.alpha, self.wall_visc, self.nu_art, self.xs, self.us,
-                               cons, m1)
+            self._predictor(x, u, self.pk, P.rho, P.eta, P.kind, start, nbr, self.re, self.n0,
+                            self.lattice.lam, self.dim, g.box, g.periodic, self.g, dt, ph.alpha,
+                            self.wall_visc, self.wall_velocity.frames(self), self.nu_art,
+                            self.xs, self.us, cons, m1)
         if self.open:
             self.open.predict(x, u, self.xs, dt)
         clock("predictor")
@@ -518,11 +531,11 @@ class Model:
         """
         P, g, ph = self.particles, self.grid, self.case.physics
         water_too = for_output or self.rheology.needs_strain_rate or self.sps is not None
-        material_state(self.fluid_rows if water_too else self.sediment_rows, P.x, P.u, P.p,
-                       P.kind, P.phase, self.nlist.start, self.nlist.nbr, self.re, self.n0,
-                       self.dim, g.box, g.periodic, ph.wall_strain_rate == "mirrored",
-                       ph.strain_rate == "deviatoric", self.rho_sat, self.water.density,
-                       P.e_mag, P.conc, P.p_s, P.rho)
+        self._material_state(self.fluid_rows if water_too else self.sediment_rows, P.x, P.u, P.p,
+                             P.kind, P.phase, self.nlist.start, self.nlist.nbr, self.re, self.n0,
+                             self.dim, g.box, g.periodic, ph.wall_strain_rate == "mirrored",
+                             self.wall_velocity.frames(self), ph.strain_rate == "deviatoric",
+                             self.rho_sat, self.water.density, P.e_mag, P.conc, P.p_s, P.rho)
         if water_too:  # otherwise the water's η is the constant set at start
             self.rheology.effective_viscosity(P.e_mag, P.kind, P.phase, P.eta)
         if self.mu_i is not None:

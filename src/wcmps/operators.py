@@ -66,20 +66,42 @@ def add_velocity_gradient(g, ux, uy, uz, w, rx, ry, rz):
 
 
 @njit(inline="always", cache=True)
-def pair_velocity_difference(u, i, j, kind, dim, mirror):
-    """u_j − u_i; a boundary neighbour carries its imposed velocity (0, stored in u), or with
-    ``mirror`` the no-slip mirror −u_i."""
+def wall_frame(frame, i):
+    """Row i of the frames of boundaries/wall_velocity.py, read once before a pair loop;
+    (1, 0, 0, 0), β = 1, where there are none (the imposed velocity)."""
+    if frame.shape[0] == 0:
+        return 1.0, 0.0, 0.0, 0.0
+    return frame[i, 0], frame[i, 1], frame[i, 2], frame[i, 3]
+
+
+@njit(inline="always", cache=True)
+def wall_factor(fr, rx, ry, rz):
+    """β_ij of a wall neighbour j from particle i's frame ``fr`` (``wall_frame``), r_ij =
+    (rx, ry, rz) = r_j − r_i; never negative (a wall particle seen in front of the surface,
+    at a corner, adds no velocity of its own)."""
+    a, mx, my, mz = fr
+    b = a - (rx * mx + ry * my + rz * mz)
+    return b if b > 0.0 else 0.0
+
+
+@njit(inline="always", cache=True)
+def pair_velocity_difference(u, i, j, kind, dim, mirror, beta):
+    """u_j − u_i; a boundary neighbour carries its own velocity (stored in u) with the
+    difference scaled by ``beta`` (β_ij of boundaries/wall_velocity.py, 1 for the imposed
+    velocity), or with ``mirror`` the no-slip mirror −u_i."""
     # Selects, not branches, so that the loops calling it stay branch-free (kernel.support):
     # u_j is loaded whatever the choice. Loaded only in one arm, the load itself becomes
     # conditional and the compiler does not vectorize the loop (the material sweep ran at
     # 6.4 ns a pair that way, 3.8 ns with this).
-    wall = mirror & (kind[j] != 0)
-    dx = u[j, 0] - u[i, 0]
-    dy = u[j, 1] - u[i, 1]
+    boundary = kind[j] != 0
+    wall = mirror & boundary
+    b = beta if boundary else 1.0
+    dx = (u[j, 0] - u[i, 0]) * b
+    dy = (u[j, 1] - u[i, 1]) * b
     ux = -2.0 * u[i, 0] if wall else dx
     uy = -2.0 * u[i, 1] if wall else dy
     if dim == 3:
-        dz = u[j, 2] - u[i, 2]
+        dz = (u[j, 2] - u[i, 2]) * b
         return ux, uy, (-2.0 * u[i, 2] if wall else dz)
     return ux, uy, 0.0
 
@@ -96,7 +118,7 @@ def _velocity_gradient_at(i, x, u, kind, start, nbr, re, n0, dim, box, periodic,
         j = nbr[k]
         rx, ry, rz = pair_vector(x, i, j, dim, box, periodic)
         w = gradient_weight(rx * rx + ry * ry + rz * rz, re) * c
-        ux, uy, uz = pair_velocity_difference(u, i, j, kind, dim, mirror)
+        ux, uy, uz = pair_velocity_difference(u, i, j, kind, dim, mirror, 1.0)
         g = add_velocity_gradient(g, ux, uy, uz, w, rx, ry, rz)
     return g
 

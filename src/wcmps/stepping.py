@@ -35,7 +35,7 @@ from numba.extending import intrinsic
 
 from .kernel import support, weight, weight_slope, weight_slope_over_r
 from .neighbors import pair_vector
-from .operators import harmonic_mean_and_quotient
+from .operators import harmonic_mean_and_quotient, wall_factor, wall_frame
 from .particles import FLUID, WALL
 from .physics.eos import particle_pressure, tait_slope
 from .specialize import by_geometry
@@ -118,15 +118,19 @@ def _pressure_force(acc, conservative, pk, i, scale):
 
 @njit(inline="always", cache=True)
 def _predictor_rows(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam, dim, box, periodic,
-                    wrap, g, dt, alpha, wall_visc, nu_art, xs, us, conservative, m1, diffuse,
-                    reads, dn, scalars):
-    # the enhanced scheme's diffusive term (physics/diffusion.py) where ``diffuse`` is 1, a
-    # constant of each compiled copy as ``dim`` is, writing dn. The arrays it reads and its
+                    wrap, g, dt, alpha, wall_visc, frame, nu_art, xs, us, conservative, m1,
+                    terms, reads, dn, scalars):
+    # ``terms``, a constant of each compiled copy as ``dim`` is: with DIFFUSIVE the enhanced
+    # scheme's diffusive term (physics/diffusion.py), writing dn; with EXTRAPOLATED the wall
+    # pairs' factor β_ij of ``frame`` (boundaries/wall_velocity.py), which the other copies
+    # do without (its rows are not read). The arrays the diffusive term reads and its
     # scalars come in tuples: a call of more than 30 arguments compiles to one with *args,
     # which the inliner refuses. (Not dn: writes in a prange loop to an array unpacked from
     # a tuple are lost, Numba 0.68.)
     p, nd, rho0, cls = reads
     n0_eos, c0, delta = scalars
+    diffuse = terms & DIFFUSIVE
+    extrapolated = terms & EXTRAPOLATED
     n = x.shape[0]
     re2 = re * re
     cv = 2.0 * dim / (lam * n0)
@@ -137,18 +141,19 @@ def _predictor_rows(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam, dim, box,
             for d in range(dim):
                 xs[i, d] = x[i, d]
                 us[i, d] = u[i, d]
-            if diffuse == 1:
+            if diffuse:
                 dn[i] = 0.0
             continue
         vx = vy = vz = 0.0
         sd = 0.0
-        if diffuse == 1:
+        if diffuse:
             p_i, r0_i, ci = p[i], rho0[i], cls[i]
         else:
             p_i, r0_i, ci = 0.0, 0.0, 0
         acc = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, pk[i])
         eta_i = eta[i]
         eta_wall = wall_visc * eta_i
+        fr = wall_frame(frame, i) if extrapolated else (1.0, 0.0, 0.0, 0.0)
         eta_art = rho[i] * nu_art
         for k in range(start[i], start[i + 1]):
             j = nbr[k]
@@ -158,17 +163,18 @@ def _predictor_rows(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam, dim, box,
             w = weight(r, re)
             num, den = _pair_factor_parts(conservative, w, r, r2, re)
             eij, f = harmonic_mean_and_quotient(eta_i, eta[j], num, den)
-            c = (eij + eta_art if kind[j] == FLUID else eta_wall) * w
+            e_w = eta_wall * wall_factor(fr, rx, ry, rz) if extrapolated else eta_wall
+            c = (eij + eta_art if kind[j] == FLUID else e_w) * w
             vx += c * (u[j, 0] - u[i, 0])
             vy += c * (u[j, 1] - u[i, 1])
             if dim == 3:
                 vz += c * (u[j, 2] - u[i, 2])
             acc = _pressure_add(acc, pk[j], inside, f, rx, ry, rz)
-            if diffuse == 1:
+            if diffuse:
                 gr = g[0] * rx + g[1] * ry + (g[2] * rz if dim == 3 else 0.0)
                 same = 1.0 if cls[j] == ci else 0.0
                 sd += same * w * (p[j] - p_i - r0_i * gr)
-        if diffuse == 1:
+        if diffuse:
             k_i = tait_slope(nd[i], n0_eos, rho0[i], c0)
             dn[i] = dt * cd * sd / k_i if ci else 0.0
         inv = 1.0 / rho[i]
@@ -182,46 +188,74 @@ def _predictor_rows(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam, dim, box,
             xs[i, 2] = x[i, 2] + dt * us[i, 2]
 
 
-def _predictor(D, WRAP):
-    DIFFUSE = 0
+DIFFUSIVE, EXTRAPOLATED = 1, 2  # the terms of a predictor copy
 
+
+def _predictor(D, WRAP):
     @njit(**FAST)
     def predictor(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam, dim, box, periodic, g, dt,
-                  alpha, wall_visc, nu_art, xs, us, conservative, m1):
+                  alpha, wall_visc, frame, nu_art, xs, us, conservative, m1):
         """u* = u + Δt [g + viscous − (1−α)∇p/ρ],  x* = x + Δt u*  (§6 step 3, §4.3).
 
-        Wall and dummy neighbours add η_ij = wall_visc · η_i (2 for no slip, 0 for free slip).
+        Wall and dummy neighbours add η_ij = wall_visc · η_i (2 for no slip, 0 for free
+        slip); ``predictor_extrapolated`` multiplies it by β_ij of ``frame``
+        (boundaries/wall_velocity.py; wall_visc 1), this one does not read ``frame``.
         The artificial viscosity ρ_i ν_art acts between fluid particles only, so that it damps
         particle noise without adding wall friction. ``pk`` holds ``pressure_keys`` of p, or
         of P (module docstring) for the conservative force (``conservative``): the one array
         gathered for the pressure, its minimum taken over the keys.
         """
         _predictor_rows(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam, D, box, periodic,
-                        WRAP, g, dt, alpha, wall_visc, nu_art, xs, us, conservative, m1,
-                        DIFFUSE, (rho, rho, rho, kind), rho, (n0, 0.0, 0.0))
+                        WRAP, g, dt, alpha, wall_visc, frame, nu_art, xs, us, conservative, m1,
+                        0, (rho, rho, rho, kind), rho, (n0, 0.0, 0.0))
     return predictor
 
 
+def _predictor_extrapolated(D, WRAP):
+    @njit(**FAST)
+    def predictor_extrapolated(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam, dim, box,
+                               periodic, g, dt, alpha, wall_visc, frame, nu_art, xs, us,
+                               conservative, m1):
+        """``predictor`` with the wall pairs' β_ij of ``frame`` (the extrapolated wall)."""
+        _predictor_rows(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam, D, box, periodic,
+                        WRAP, g, dt, alpha, wall_visc, frame, nu_art, xs, us, conservative, m1,
+                        EXTRAPOLATED, (rho, rho, rho, kind), rho, (n0, 0.0, 0.0))
+    return predictor_extrapolated
+
+
 predictor = by_geometry(_predictor)
+predictor_extrapolated = by_geometry(_predictor_extrapolated)
 
 
 def _predictor_diffusive(D, WRAP):
-    DIFFUSE = 1
-
     @njit(**FAST)
     def predictor_diffusive(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam, dim, box,
-                            periodic, g, dt, alpha, wall_visc, nu_art, xs, us, conservative,
-                            m1, p, nd, rho0, cls, n0_eos, c0, delta, dn):
+                            periodic, g, dt, alpha, wall_visc, frame, nu_art, xs, us,
+                            conservative, m1, p, nd, rho0, cls, n0_eos, c0, delta, dn):
         """The predictor and, in the same sweep, the enhanced scheme's diffusive term of the
         number-density offset from x^k, p^k (physics/diffusion.py): dn_i = Δt D_i, 0 where
         ``cls`` (``diffusion.classes``) is 0."""
         _predictor_rows(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam, D, box, periodic,
-                        WRAP, g, dt, alpha, wall_visc, nu_art, xs, us, conservative, m1,
-                        DIFFUSE, (p, nd, rho0, cls), dn, (n0_eos, c0, delta))
+                        WRAP, g, dt, alpha, wall_visc, frame, nu_art, xs, us, conservative, m1,
+                        DIFFUSIVE, (p, nd, rho0, cls), dn, (n0_eos, c0, delta))
     return predictor_diffusive
 
 
+def _predictor_diffusive_extrapolated(D, WRAP):
+    @njit(**FAST)
+    def predictor_diffusive_extrapolated(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam,
+                                         dim, box, periodic, g, dt, alpha, wall_visc, frame,
+                                         nu_art, xs, us, conservative, m1, p, nd, rho0, cls,
+                                         n0_eos, c0, delta, dn):
+        """``predictor_diffusive`` with the extrapolated wall."""
+        _predictor_rows(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam, D, box, periodic,
+                        WRAP, g, dt, alpha, wall_visc, frame, nu_art, xs, us, conservative, m1,
+                        DIFFUSIVE | EXTRAPOLATED, (p, nd, rho0, cls), dn, (n0_eos, c0, delta))
+    return predictor_diffusive_extrapolated
+
+
 predictor_diffusive = by_geometry(_predictor_diffusive)
+predictor_diffusive_extrapolated = by_geometry(_predictor_diffusive_extrapolated)
 
 
 @njit(inline="always", cache=True)

@@ -241,8 +241,14 @@ class Physics(Model):
         description="[F/C] Wall neighbours in the velocity gradient (§4.4): their imposed "
         "velocity, or the no-slip mirror −u_i of the fluid particle.",
     )
-    wall_velocity: Literal["no_slip", "free_slip"] = Field(
-        "no_slip", description="Wall condition in the viscous term (§4.3, §13.3)."
+    wall_velocity: Literal["no_slip", "free_slip", "extrapolated"] = Field(
+        "no_slip", description="Wall condition in the viscous term (§4.3, §13.3): no slip "
+        "(η_ij = wall_viscosity · η_i with the wall's own velocity), free slip, or [C] "
+        "extrapolated: no slip with each wall particle carrying the fluid velocity continued "
+        "linearly through the wall surface (Morris et al. 1997), in the viscous term and the "
+        "strain rate alike; wall_viscosity and wall_strain_rate do not apply. It gives the "
+        "rows next to a wall the shear rate of the flow (granular layers, "
+        "docs/validation.md)."
     )
     wall_viscosity: NonNegFloat = Field(
         2.0, description="[C] A no-slip wall/dummy neighbour contributes η_ij = value · η_i to "
@@ -284,6 +290,12 @@ class Physics(Model):
     def _check(self) -> "Physics":
         if not self.p_max > self.p_min:  # NaN too
             raise Invalid("p_max", f"expected p_max > p_min = {self.p_min}, got {self.p_max}")
+        if self.wall_velocity == "extrapolated":
+            # the extrapolated wall sets both; the wall law replaces the wall terms it changes
+            for key, plain in (("wall_strain_rate", "imposed"), ("wall_law", "none")):
+                if getattr(self, key) != plain:
+                    raise Invalid(key, f"expected {plain!r} with wall_velocity = "
+                                  f"'extrapolated', got {getattr(self, key)!r}")
         return self
 
 

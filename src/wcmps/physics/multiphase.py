@@ -11,8 +11,8 @@ from numba import njit, prange
 from ..kernel import support, weight
 from ..neighbors import pair_vector
 from ..specialize import by_geometry
-from ..operators import (ZERO9, add_velocity_gradient,
-                         pair_velocity_difference, strain_magnitude)
+from ..operators import (ZERO9, add_velocity_gradient, pair_velocity_difference,
+                         strain_magnitude, wall_factor, wall_frame)
 
 FLUID = 0
 SEDIMENT = 1
@@ -28,12 +28,16 @@ def blended_density(conc, rho_sat, rho_w):
 
 @njit(inline="always", cache=True)
 def _material_rows(rows, x, u, p, kind, phase, start, nbr, re, n0, dim, box, periodic, wrap,
-                   mirror, deviatoric, rho_sat, rho_w, e_mag, conc, p_smooth, rho):
+                   mirror, frame, extrapolated, deviatoric, rho_sat, rho_w, e_mag, conc, p_smooth,
+                   rho):
+    # ``extrapolated``, a constant of each compiled copy: the wall pairs' β_ij of ``frame``
+    # (boundaries/wall_velocity.py), whose rows the other copies do not read
     re2 = re * re
     cg = dim / n0
     for k in prange(rows.shape[0]):
         i = rows[k]
         g = ZERO9
+        fr = wall_frame(frame, i) if extrapolated else (1.0, 0.0, 0.0, 0.0)
         sw = 0.0
         ss = 0.0
         sp = 0.0
@@ -42,7 +46,8 @@ def _material_rows(rows, x, u, p, kind, phase, start, nbr, re, n0, dim, box, per
             rx, ry, rz = pair_vector(x, i, j, dim, box, periodic, wrap)
             r2, inside = support(rx * rx + ry * ry + rz * rz, re2)
             w = weight(math.sqrt(r2), re)
-            ux, uy, uz = pair_velocity_difference(u, i, j, kind, dim, mirror)
+            beta = wall_factor(fr, rx, ry, rz) if extrapolated else 1.0
+            ux, uy, uz = pair_velocity_difference(u, i, j, kind, dim, mirror, beta)
             g = add_velocity_gradient(g, ux, uy, uz, cg * w / r2, rx, ry, rz)
             wf = w if kind[j] == FLUID else 0.0
             sw += wf
@@ -62,7 +67,7 @@ def _material_rows(rows, x, u, p, kind, phase, start, nbr, re, n0, dim, box, per
 def _material_state(D, WRAP):
     @njit(parallel=True, fastmath=True, cache=True)
     def material_state(rows, x, u, p, kind, phase, start, nbr, re, n0, dim, box, periodic,
-                       mirror, deviatoric, rho_sat, rho_w, e_mag, conc, p_smooth, rho):
+                       mirror, frame, deviatoric, rho_sat, rho_w, e_mag, conc, p_smooth, rho):
         """For the fluid particles ``rows``: |E| (§7), C_i = Σ_sed W / Σ_fluid W (§3; without
         fluid neighbours [C] the particle's own phase: 1 for a grain thrown clear of the
         bed, which keeps its ρ_sat and friction, where §3's 0 would give it the density of
@@ -73,10 +78,28 @@ def _material_state(D, WRAP):
         Newtonian water without SPS needs none of this): looping over them, rather than over
         all rows skipping the others, shares the work evenly between threads, since a spatial
         sort puts the bed in one block of rows. Compiled with the dimension and periodicity
-        constant, like the sweeps of ``stepping``."""
+        constant, like the sweeps of ``stepping``. Wall neighbours enter the velocity gradient
+        with their own velocity or the mirror; ``material_state_extrapolated`` scales their
+        differences by β_ij of ``frame`` (the extrapolated wall), this one does not read it."""
         _material_rows(rows, x, u, p, kind, phase, start, nbr, re, n0, D, box, periodic, WRAP,
-                       mirror, deviatoric, rho_sat, rho_w, e_mag, conc, p_smooth, rho)
+                       mirror, frame, False, deviatoric, rho_sat, rho_w, e_mag, conc, p_smooth,
+                       rho)
     return material_state
 
 
 material_state = by_geometry(_material_state)
+
+
+def _material_state_extrapolated(D, WRAP):
+    @njit(parallel=True, fastmath=True, cache=True)
+    def material_state_extrapolated(rows, x, u, p, kind, phase, start, nbr, re, n0, dim, box,
+                                    periodic, mirror, frame, deviatoric, rho_sat, rho_w, e_mag,
+                                    conc, p_smooth, rho):
+        """``material_state`` with the wall pairs' β_ij of ``frame`` (the extrapolated wall)."""
+        _material_rows(rows, x, u, p, kind, phase, start, nbr, re, n0, D, box, periodic, WRAP,
+                       mirror, frame, True, deviatoric, rho_sat, rho_w, e_mag, conc, p_smooth,
+                       rho)
+    return material_state_extrapolated
+
+
+material_state_extrapolated = by_geometry(_material_state_extrapolated)

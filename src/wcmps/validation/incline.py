@@ -60,14 +60,14 @@ def overrides(theta_deg: float, h: float, l0: float, end: float, sed) -> list[st
 
 
 class ProfileMonitor:
-    """Every 0.01 s of the last second: the row-averaged speed (rows l0 high from the base),
-    the top row's mean speed and the kinetic energy."""
+    """Every 0.01 s of the last second: the speeds summed over rows l0 high from the base and
+    the rows' particle counts, the top row's mean speed and the kinetic energy."""
 
     EVERY = 0.01
 
     def __init__(self, h: float):
         self.h = h
-        self.profiles, self.surface, self.energy = [], [], []
+        self.sums, self.counts, self.surface, self.energy = [], [], [], []
         self.next = None
 
     def __call__(self, m) -> None:
@@ -82,7 +82,8 @@ class ProfileMonitor:
         nb = round(self.h / m.l0)
         b = np.clip((y / m.l0).astype(int), 0, nb - 1)
         count = np.bincount(b, minlength=nb)
-        self.profiles.append(np.bincount(b, u, nb) / np.maximum(count, 1))
+        self.sums.append(np.bincount(b, u, nb))
+        self.counts.append(count)
         top = y > np.sort(y)[-count[-1] if count[-1] else -1] - 0.5 * m.l0
         self.surface.append(float(u[top].mean()))
         self.energy.append(m.kinetic_energy())
@@ -93,20 +94,26 @@ def judge(mon: ProfileMonitor, theta: float, sed, l0: float) -> dict:
     h = mon.h
     yc = (np.arange(round(h / l0)) + 0.5) * l0
     exact = bagnold(yc, h, theta, sed)
-    prof = np.mean(mon.profiles, axis=0)
+    # rows the particles have left (the top one, when the top row settles into the hollows of
+    # the row below) have no speed, and are left out of the L2
+    count = np.sum(mon.counts, axis=0)
+    prof = np.sum(mon.sums, axis=0) / np.where(count > 0, count, np.nan)
+    held = count > 0
     us_exact = float(bagnold(h - 0.5 * l0, h, theta, sed))
     us = float(np.mean(mon.surface))
     ke = np.asarray(mon.energy)
     return {
-        "profile_l2_rel": metric(float(np.sqrt(np.mean((prof - exact) ** 2) / np.mean(exact**2))),
-                                 0.10),
+        "profile_l2_rel": metric(float(np.sqrt(np.mean((prof[held] - exact[held]) ** 2)
+                                               / np.mean(exact[held] ** 2))), 0.10)
+        | {"rows_left_empty": int((~held).sum())},
         "surface_speed_rel_error": metric(abs(us / us_exact - 1), 0.10)
         | {"simulated": us, "exact": us_exact},
         "kinetic_energy_change_last_second": metric(abs(ke[-1] / ke[0] - 1), 0.02)
         | {"signed": float(ke[-1] / ke[0] - 1)},
         "shear_rate_bottom_rows_over_exact": {
             "value": float(np.mean(np.diff(prof[:4]) / np.diff(exact[:4])))},
-        "profile": {"y": yc.tolist(), "simulated": prof.tolist(), "exact": exact.tolist()},
+        "profile": {"y": yc[held].tolist(), "simulated": prof[held].tolist(),
+                    "exact": exact[held].tolist()},
     }
 
 
