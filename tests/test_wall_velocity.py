@@ -8,13 +8,14 @@ from wcmps.case.loader import case_from_dict
 from wcmps.errors import CaseError
 from wcmps.model import Model
 from wcmps.particles import FLUID
+from wcmps.physics.diffusion import DELTA
 
 L0 = 0.1
 H = 2.0
 LID = 1.5  # lid speed (m/s)
 
 
-def _couette(wall_velocity):
+def _couette(wall_velocity, scheme="standard"):
     """Plane Couette flow between a floor at rest and a lid at y = H moving at LID, with the
     exact linear profile u = LID y/H set on the fluid (the default r_e = 4 l0, four wall
     layers each side)."""
@@ -22,7 +23,7 @@ def _couette(wall_velocity):
         "domain": {"min": [0.0, -4 * L0], "max": [1.6, H + 4 * L0], "periodic": [True, False]},
         "particles": {"l0": L0},
         "physics": {"gravity": [0.0, 0.0], "c0": 20.0, "wall_velocity": wall_velocity,
-                    "artificial_viscosity": 0.0},
+                    "artificial_viscosity": 0.0, "scheme": scheme},
         "materials": {"water": {"viscosity": 0.5}},
         "time": {"end": 0.1},
         "fluid": [{"min": [0.0, 0.0], "max": [1.6, H]}],
@@ -38,13 +39,18 @@ def _couette(wall_velocity):
 
 
 def _viscous_acceleration(m):
-    """The viscous term of the model's predictor alone (g = 0, equal pressures), Δt = 1."""
+    """The viscous term of the model's predictor alone (g = 0, equal pressures), Δt = 1;
+    the enhanced scheme's copy with p = 0 (no diffusive term)."""
     P, g = m.particles, m.grid
     xs, us = np.zeros_like(P.x), np.zeros_like(P.x)
     pk = np.zeros(P.n, np.int64)
-    m._predictor(P.x, P.u, pk, P.rho, P.eta, P.kind, m.nlist.start, m.nlist.nbr, m.re, m.n0,
-                 m.lattice.lam, m.dim, g.box, g.periodic, np.zeros(3), 1.0, 0.5, m.wall_visc,
-                 m.wall_velocity.frames(m), 0.0, xs, us, False, m.lattice.m1)
+    args = (P.x, P.u, pk, P.rho, P.eta, P.kind, m.nlist.start, m.nlist.nbr, m.re, m.n0,
+            m.lattice.lam, m.dim, g.box, g.periodic, np.zeros(3), 1.0, 0.5, m.wall_visc,
+            m.wall_velocity.frames(m), 0.0, xs, us, False, m.lattice.m1)
+    if m.enhanced:
+        args += (np.zeros(P.n), P.nd, P.rho0, np.zeros(P.n, np.uint8), m.n0_eos, 20.0, DELTA,
+                 np.zeros(P.n))
+    m._predictor(*args)
     return us - P.u
 
 
@@ -65,17 +71,19 @@ def test_the_extrapolated_wall_gives_the_rows_next_to_it_the_shear_rate_of_the_f
     assert imposed.particles.e_mag[first].max() < 0.75 * shear / 2
 
 
-def test_the_extrapolated_wall_keeps_the_couette_profile_steady():
+@pytest.mark.parametrize("scheme", ["standard", "enhanced"])
+def test_the_extrapolated_wall_keeps_the_couette_profile_steady(scheme):
     """The same profile is the steady Couette flow: the viscous term is zero at every fluid
     particle to the rounding of the sum (speeds up to LID·(1 + 4 l0/(l0/2)) at the deepest
-    wall rows); with 2 η_i at the walls (§4.3) the rows next to them are not in balance."""
-    m = _couette("extrapolated")
+    wall rows), in the predictor's copies of both schemes; with 2 η_i at the walls (§4.3) the
+    rows next to them are not in balance."""
+    m = _couette("extrapolated", scheme)
     m.update_materials(for_output=True)
     f = m.particles.kind == FLUID
     a = _viscous_acceleration(m)
     scale = m.particles.eta[f].max() / (m.particles.rho[f].min() * L0) * (LID / H)
     assert np.abs(a[f]).max() < 1e-10 * scale
-    imposed = _couette("no_slip")
+    imposed = _couette("no_slip", scheme)
     imposed.update_materials(for_output=True)
     assert np.abs(_viscous_acceleration(imposed)[f]).max() > 0.05 * scale
 

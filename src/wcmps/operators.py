@@ -67,10 +67,7 @@ def add_velocity_gradient(g, ux, uy, uz, w, rx, ry, rz):
 
 @njit(inline="always", cache=True)
 def wall_frame(frame, i):
-    """Row i of the frames of boundaries/wall_velocity.py, read once before a pair loop;
-    (1, 0, 0, 0), β = 1, where there are none (the imposed velocity)."""
-    if frame.shape[0] == 0:
-        return 1.0, 0.0, 0.0, 0.0
+    """Row i of the frames of boundaries/wall_velocity.py, read once before a pair loop."""
     return frame[i, 0], frame[i, 1], frame[i, 2], frame[i, 3]
 
 

@@ -1,0 +1,21 @@
+#!/usr/bin/env bash
+# V5 at other aspect ratios: the column L0 = 0.1 m wide and H = a L0 high (l0 = 5 mm), in a
+# tank wide enough for the runout, judged by `wcmps validate granular_collapse` against
+# Lube et al. 2005 (docs/validation.md, V5), e.g.
+#   scripts/v5_aspect_ratios.sh runs/v5 column_overburden "0.5 0.8 0.5" "2 1.5 0.6" "4 2.0 1.0"
+# Each "a end tank" runs to time `end` (s) in a tank `tank` m wide into
+# OUT_DIR/a<a>_<p_s>/; `--quick` only to skip the p_s = p̃ rerun (the spacing is set back to
+# 5 mm). Extra `--set` texts after `--`.
+set -euo pipefail
+dir=$1; ps=$2; shift 2
+runs=(); while [ $# -gt 0 ] && [ "$1" != "--" ]; do runs+=("$1"); shift; done
+[ $# -gt 0 ] && shift
+for run in "${runs[@]}"; do
+  read -r a end tank <<< "$run"
+  read -r H top <<< "$(python -c "print($a*0.1, max(0.3, $a*0.1+0.1))")"
+  wcmps validate granular_collapse --quick -q -o "$dir/a${a}_$ps" \
+    --set particles.l0=0.005 --set time.end="$end" --set "fluid.0.max=[0.1,$H]" \
+    --set "walls.0.max=[$tank,$top]" \
+    --set "domain.max=[$(python -c "print($tank+0.05)"),$(python -c "print($top+0.1)")]" \
+    --set physics.effective_pressure="$ps" "${@/#/--set=}" > /dev/null
+done
