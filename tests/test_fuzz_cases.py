@@ -217,6 +217,9 @@ def test_fuzzed_cases_exit_cleanly(tmp_path, monkeypatch):
     previous = signal.signal(signal.SIGALRM, _on_alarm)
     try:
         for case_file in sorted(CASES.glob("*.toml")):
+            # untimed, once: the kernels the case needs are compiled here, not in a mutation
+            # (a cold cache is not a hang)
+            assert _info(case_file)[0] == 0, case_file
             for k, (label, content, allowed) in enumerate(mutations(case_file)):
                 count += 1
                 name = f"{case_file.name} #{k} {label}"
