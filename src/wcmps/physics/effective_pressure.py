@@ -109,7 +109,7 @@ def _bed_pressure(sediment, x, conc, p_smooth, col, ncol, vert, bed_z, l0, rho_s
 
 
 @njit(parallel=True, cache=True)
-def _mass_depth(rows, x, conc, col, first, vert, l0, span, depth):
+def _mass_depth(rows, x, conc, first, vert, l0, span, depth):
     """Per sediment particle i of ``rows`` (sorted by column, the column k's rows from
     ``first[k]``), the depth of the sediment with C > 0.5 above it in its column, from its
     mass: Σ_j S((z_j − z_i)/l0) l0^D / A, S the ramp from 0 at −½ to 1 at +½ (j level with i
@@ -196,6 +196,7 @@ class ColumnEffectivePressure:
         self.span = np.stack([a.ravel() for a in np.meshgrid(
             *[np.diff(e) for e in edges], indexing="ij")], axis=1) if dim > 1 else np.ones((1, 0))
         self.g, self.rho_w, self.rho_sat, self.floor = g, rho_w, rho_sat, floor
+        self._no_bed_p = np.zeros(self.ncol)
         self.l0 = l0
 
     def columns(self, x: np.ndarray) -> np.ndarray:
@@ -214,12 +215,13 @@ class ColumnEffectivePressure:
         col = self.columns(P.x)
         bed_z, water_z = _column_tops(fluid, P.x, P.phase, P.conc, col, self.ncol, vert,
                                        get_num_threads())
-        bed_p = _bed_pressure(sediment, P.x, P.conc, P.p_s, col, self.ncol, vert, bed_z,
-                              self.l0, self.rho_sat, g)
+        # the bed surface's p̃, which only column_buoyant subtracts
+        bed_p = (_bed_pressure(sediment, P.x, P.conc, P.p_s, col, self.ncol, vert, bed_z,
+                               self.l0, self.rho_sat, g) if self.mode == 0 else self._no_bed_p)
         if self.mode == 4:
             order = sediment[np.argsort(col[sediment], kind="stable")]
             first = np.searchsorted(col[order], np.arange(self.ncol + 1))
-            _mass_depth(order, P.x, P.conc, col, first, vert, self.l0, self.span, P.p_s)
+            _mass_depth(order, P.x, P.conc, first, vert, self.l0, self.span, P.p_s)
         wet = np.zeros(P.n, np.bool_)
         column_pressure(sediment, P.x, P.conc, col, vert, bed_z, bed_p, water_z,
                         self.mode, self.rho_sat, self.rho_w, g, 0.5 * self.l0, self.floor,
