@@ -27,6 +27,9 @@ SMALL = {
     "open_channel.toml": ["particles.l0=0.02", "time.end=0.12"],
     # eos_copy walls, the conservative force, a gravity ramp, a relaxation before t = 0
     "static_bed.toml": ["particles.l0=0.01", "time.relaxation=0.02", "time.end=0.04"],
+    # particle shifting (physics/shifting.py) at its free surface and interface rules
+    "erodible_dam_break.toml+shifting": ["particles.l0=0.01", "time.end=0.03",
+                                         "physics.shifting='fickian'"],
 }
 
 
@@ -60,7 +63,7 @@ def test_restart_from_a_mid_run_checkpoint_equals_the_uninterrupted_run(tmp_path
     """Checkpoints every 0.01 s; the restart goes on from the second one, not the last,
     with the later ones (and their snapshots) written again."""
     full = tmp_path / "full"
-    assert run_cli("run", CASES / name, "-o", full, "-q",
+    assert run_cli("run", CASES / name.split("+")[0], "-o", full, "-q",
                    *_args(name, "output.checkpoint_interval=0.01")) == 0
     kept = [s for s, _ in list_checkpoints(full / "checkpoints")]
     assert len(kept) >= 3
@@ -81,7 +84,7 @@ def test_the_summary_times_the_whole_run_across_a_restart(tmp_path):
     own segment gave a rate of all the steps over that segment's time."""
     name = "koshizuka_oka.toml"
     full = tmp_path / "full"
-    assert run_cli("run", CASES / name, "-o", full, "-q",
+    assert run_cli("run", CASES / name.split("+")[0], "-o", full, "-q",
                    *_args(name, "output.checkpoint_interval=0.01")) == 0
     kept = list_checkpoints(full / "checkpoints")
     walls = [load_checkpoint(path)[1]["stats"]["wall_time_s"] for _, path in kept]

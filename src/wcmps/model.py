@@ -25,6 +25,7 @@ from .physics.effective_pressure import make_effective_pressure
 from .physics.eos import pressure_energy, tait_number_density
 from .physics.multiphase import material_state, material_state_extrapolated
 from .physics.rheology import MuI, make_rheology
+from .physics.shifting import apply_shifts, shifts
 from .physics.turbulence import SPS
 from . import stepping
 
@@ -91,6 +92,7 @@ class Model:
                           "extrapolated": 1.0}[ph.wall_velocity]
         self.guard = WallGuard(case.walls, dim, pc.boundary_layers * self.l0)
         self.wall_velocity = WallVelocity(extrapolated, self.l0, self.re, self.guard)
+        self.shifting = ph.shifting == "fickian"
         self.wall_law = None
         if ph.wall_law != "none":
             ks = ph.wall_roughness
@@ -223,6 +225,7 @@ class Model:
         self.us = np.zeros((n, self.dim))
         self.dn = np.zeros(n)
         self.cls = np.zeros(n, np.uint8)
+        self.shift_code = np.zeros(n, np.uint8)
         # The keys of the pressure the force reads (p, or P = p (n0/n)² of the conservative
         # force): the sweeps gather only the keys.
         self.pk = np.zeros(n, dtype=np.int64)
@@ -412,7 +415,9 @@ class Model:
         speed = max(self.u_max, self.movers.speed_max(self.time))
         if self.open:
             speed = max(speed, self.open.speed)
-        if self.force_rebuild or self.nlist.needs_rebuild_with(P.x, 2.0 * dt * speed):
+        # a shift (physics/shifting.py) moves a particle by at most its own advection
+        moves = 3.0 if self.shifting else 2.0
+        if self.force_rebuild or self.nlist.needs_rebuild_with(P.x, moves * dt * speed):
             self.rebuild()
             rebuilt = True
         clock("neighbour search and sort")
@@ -460,6 +465,11 @@ class Model:
                                 g.box, g.periodic, cd * self.l0,
                                 self.case.numerics.collision_restitution, self.us)
             stepping.apply_velocity_change(x, u, self.us, dt)
+        if self.shifting:  # the corrector's scratch velocities are free from here on
+            shifts(self.fluid_rows, x, u, P.kind, P.phase, P.nd, P.noff, start, nbr, self.re,
+                   self.n0, ph.beta * self.n0, self.dim, g.box, g.periodic,
+                   ph.shifting_coefficient, dt, self.us, self.shift_code)
+            apply_shifts(self.fluid_rows, x, self.us, self.dim)
         if self.open:
             self.open.advance(x, self.xs)
         clock("corrector")

@@ -209,6 +209,16 @@ class Physics(Model):
     alpha: Annotated[Float, Field(ge=0, le=1)] = Field(
         0.5, description="Share of the pressure gradient taken in the corrector (§6)."
     )
+    shifting: Literal["none", "fickian"] = Field(
+        "none", description="[C] Particle shifting after the corrector (§6): fickian moves each "
+        "fluid particle down the gradient of the particle concentration, δr = −A (r_e/2) |u| Δt "
+        "∇C (Lind et al. 2012, Skillen et al. 2013), along the surface only at a free surface, "
+        "not at all next to the other phase, at most |u| Δt; velocities unchanged "
+        "(physics/shifting.py)."
+    )
+    shifting_coefficient: PositiveFloat = Field(
+        2.0, description="A of the fickian shift (Skillen et al. 2013 use 1–6)."
+    )
     beta: Annotated[Float, Field(gt=0, lt=1)] = Field(
         0.94, description="Free surface where n < β n0: p = 0 (§5)."
     )
