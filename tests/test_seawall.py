@@ -10,6 +10,8 @@ import pytest
 
 from conftest import run_cli
 from wcmps.analysis.scour import COLUMNS, hole
+from wcmps.analysis.transport import sediment_flux
+from wcmps.particles import FLUID, SEDIMENT, WALL, WATER
 
 
 def test_the_hole_of_a_known_profile():
@@ -36,6 +38,35 @@ def test_the_hole_of_a_known_profile():
     flat = hole(x, np.zeros_like(x), 0.0, (0.0, 1.8), 0.005)
     assert flat["scour_depth"] == 0.0 and flat["hole_length"] == 0.0
     assert flat["ridge_height"] == 0.0 and math.isnan(flat["x_ridge"])
+
+
+def test_the_sediment_flux_splits_suspended_particles_from_the_bed():
+    """A bed of 100 particles (C = 1) creeping back at 1 mm/s, 4 suspended ones (C = 0.1)
+    at 0.5 m/s sinking at 1 cm/s among water sinking at 0.2 cm/s, a wall particle and a
+    grain outside the reach: the fluxes Σ u_x V / L of each, exactly."""
+    n_bed, n_susp = 100, 4
+    x = np.zeros((n_bed + n_susp + 3 + 2, 2))
+    x[:, 0] = 0.5
+    x[n_bed: n_bed + n_susp, 1] = [0.02, 0.03, 0.04, 0.05]
+    x[n_bed + n_susp: n_bed + n_susp + 3, 1] = [0.025, 0.035, 0.2]   # water, the last above
+    x[-1, 0] = 2.0                                                     # sediment out of reach
+    u = np.zeros_like(x)
+    u[:n_bed, 0] = -1e-3
+    u[n_bed: n_bed + n_susp] = [0.5, -0.01]
+    u[n_bed + n_susp: n_bed + n_susp + 3, 1] = [-0.002, -0.002, 0.3]
+    u[-2:, 0] = 7.0                                                    # a wall; a far grain
+    kind = np.full(len(x), FLUID)
+    kind[-2] = WALL
+    phase = np.full(len(x), SEDIMENT)
+    phase[n_bed + n_susp: n_bed + n_susp + 3] = WATER
+    conc = np.ones(len(x))
+    conc[n_bed: n_bed + n_susp + 3] = 0.1
+    f = sediment_flux(x, u, kind, phase, conc, 1e-4, (0.0, 1.0))
+    assert f["bed_flux_m2_s"] == pytest.approx(-100 * 1e-3 * 1e-4)
+    assert f["suspended_flux_m2_s"] == pytest.approx(4 * 0.5 * 1e-4)
+    assert f["suspended_count"] == 4
+    assert f["suspended_vertical_velocity_m_s"] == pytest.approx(-0.01)
+    assert f["water_vertical_velocity_m_s"] == pytest.approx(-0.002)   # not the one above
 
 
 def test_validate_seawall_scour_quick_runs_the_whole_chain(tmp_path):

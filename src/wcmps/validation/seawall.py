@@ -15,6 +15,9 @@ with ``wcmps run`` and continued with ``wcmps restart`` across sessions
   below the bed around it, reported), and the mean rate
   over the first third above that over the rest; the hole stays off the tank floor and its
   ridge inside the sand box.
+
+Reported: the sediment flux over the downstream two thirds of the sand box carried by the
+suspended particles (C < 0.5) and by the bed, and their sinking (analysis/transport.py).
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from ..analysis.metrics import metric
 from ..analysis.plots import overlay, write_snapshots
 from ..analysis.profiles import run_profiles, write_profiles_csv
 from ..analysis.scour import plot_scour, scour_series, write_scour_csv
+from ..analysis.transport import transport
 
 SNAPSHOT_AT = 5.0            # the paper's figure 10
 
@@ -125,4 +129,9 @@ def evaluate_folder(out: Path) -> dict:
         "particle_steps_per_s": summary["particle_steps_per_s"],
         "particles": summary["particles"],
     }
+    # reported: what carries the sand over the downstream two thirds of the box in the
+    # discharge window (suspended particles or the bed), and what leaves (bulk volume)
+    moved = transport(out, case, (x0 + (x1 - x0) / 3, x1), float(tp[k0]))
+    moved["sediment_out_m2_s"] = (pr["left_sediment"][-1] - pr["left_sediment"][k0]) * vol / dt
+    metrics["sediment_transport"] = moved
     return metrics
