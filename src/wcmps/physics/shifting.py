@@ -12,7 +12,9 @@ displacement in the step (Skillen et al. 2013):
 On the square lattice ∇C vanishes, and a particle displaced by ε from its site gets
 ∇C = 0.26 ε/l0² (r_e = 4 l0): the shift takes back a share 0.52 A of the disorder per l0 the
 particle travels, whatever Δt. The particle's velocity is left as it is (no Taylor
-correction); positions only, so momentum and kinetic energy are unchanged by the step.
+correction); positions only, so momentum and kinetic energy are unchanged by the step. The
+number density is the one of the new positions (the enhanced scheme's offset stays with the
+particle): no correction of n for the shift either.
 
 - **Free surface.** A particle at the surface (Σ W < β n0), or with a fluid neighbour there,
   keeps only the part of δr along the surface: the normal is the direction from its
