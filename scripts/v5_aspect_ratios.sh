@@ -12,10 +12,12 @@ runs=(); while [ $# -gt 0 ] && [ "$1" != "--" ]; do runs+=("$1"); shift; done
 [ $# -gt 0 ] && shift
 for run in "${runs[@]}"; do
   read -r a end tank <<< "$run"
-  read -r H top <<< "$(python -c "print($a*0.1, max(0.3, $a*0.1+0.1))")"
+  # c0 by the case's own rule, 10 sqrt(2 g H) rounded, at least its 15 m/s (the viscous limit sets
+  # the time step, so a faster sound costs nothing)
+  read -r H top c0 <<< "$(python -c "import math; H = $a*0.1; print(H, max(0.3, H+0.1), max(15, round(10*math.sqrt(2*9.81*H))))")"
   wcmps validate granular_collapse --quick -q -o "$dir/a${a}_$ps" \
     --set particles.l0=0.005 --set time.end="$end" --set "fluid.0.max=[0.1,$H]" \
     --set "walls.0.max=[$tank,$top]" \
     --set "domain.max=[$(python -c "print($tank+0.05)"),$(python -c "print($top+0.1)")]" \
-    --set physics.effective_pressure="$ps" "${@/#/--set=}" > /dev/null
+    --set physics.c0="$c0" --set physics.effective_pressure="$ps" "${@/#/--set=}" > /dev/null
 done
