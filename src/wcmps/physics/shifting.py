@@ -35,7 +35,7 @@ import math
 
 from numba import njit, prange
 
-from ..kernel import support, weight, weight_slope
+from ..kernel import support, weight, weight_slope_over_r
 from ..neighbors import pair_vector
 from ..particles import FLUID
 from ..specialize import by_geometry
@@ -67,7 +67,7 @@ def _shift_rows(rows, x, u, kind, phase, nd, noff, start, nbr, re, n0, surface, 
             rx, ry, rz = pair_vector(x, i, j, dim, box, periodic, wrap)
             r2, inside = support(rx * rx + ry * ry + rz * rz, re2)
             r = math.sqrt(r2)
-            s = weight_slope(r, re) / r
+            s = weight_slope_over_r(r, re)
             w = weight(r, re)
             gx += s * rx
             gy += s * ry
