@@ -1,32 +1,19 @@
 """Command line: ``wcmps run | restart | info | validate | profiles | snapshots | animate |
-compare | bench``."""
+compare | bench | sweep | converge | calibrate``."""
 
 from __future__ import annotations
 
 import argparse
 import json
 import logging
-import os
 import shutil
 import sys
 from pathlib import Path
 
 from .errors import CaseError, WcmpsError
+from .output.folder import check_output, setup_logging
 
 log = logging.getLogger("wcmps")
-
-
-def _setup_logging(out: Path | None, quiet: bool = False) -> None:
-    log.setLevel(logging.INFO)
-    log.handlers.clear()
-    h = logging.StreamHandler(sys.stderr)
-    h.setFormatter(logging.Formatter("%(message)s"))
-    h.setLevel(logging.WARNING if quiet else logging.INFO)
-    log.addHandler(h)
-    if out is not None:
-        f = logging.FileHandler(out / "run.log")
-        f.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
-        log.addHandler(f)
 
 
 def _threads(n: int | None) -> None:
@@ -61,23 +48,6 @@ def _overrides(a) -> list[str]:
     return list(a.set or []) + (["numerics.allow_large=true"] if a.allow_large else [])
 
 
-def _check_output(out: Path) -> None:
-    """OUT must be a folder that exists or can be made, and writable: refused before the
-    model is built, so that nothing is written anywhere on bad input."""
-    try:
-        if out.exists() and not out.is_dir():
-            raise CaseError(str(out), None, "expected a folder for the output; this is a file")
-        parent = out
-        while not parent.exists():
-            parent = parent.parent
-    except OSError as e:  # a folder on the way that may not be searched
-        raise CaseError(str(out), None, f"cannot reach the output ({e.strerror})") from None
-    if not parent.is_dir():
-        raise CaseError(str(out), None, f"cannot make the output folder: {parent} is a file")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise CaseError(str(out), None, f"cannot write the output: {parent} is not writable")
-
-
 def _model(case, file: str):
     from .model import Model
 
@@ -95,7 +65,7 @@ def cmd_run(a) -> int:
     case = load_case(a.case, _overrides(a))
     out = Path(a.output)
     # Everything that can fail on bad input happens before OUT is touched.
-    _check_output(out)
+    check_output(out)
     if (out / "case.resolved.toml").exists() and not a.overwrite:
         raise CaseError(str(out), None, "already holds a run: use `wcmps restart` to continue it "
                         "or --overwrite to replace it")
@@ -112,7 +82,7 @@ def cmd_run(a) -> int:
             for f in ("particles.pvd", "summary.json", "probes.csv", "run.log",
                       "case.resolved.toml"):
                 (out / f).unlink(missing_ok=True)
-        _setup_logging(out, a.quiet)
+        setup_logging(out, a.quiet)
         sim = Simulation(model, out, str(a.case))
         sim.prepare()
         summary = sim.run()
@@ -147,7 +117,7 @@ def cmd_restart(a) -> int:
     check_size(case, str(resolved))  # a new end time can ask for an absurd number of steps
     with FolderLock(out):  # before anything in OUT changes
         _threads(a.threads)
-        _setup_logging(out, a.quiet)
+        setup_logging(out, a.quiet)
         sim = Simulation.resume(case, out, str(resolved), step=a.from_step)
         if overrides:
             from .case.loader import dump_case
@@ -183,11 +153,11 @@ def cmd_info(a) -> int:
 def cmd_validate(a) -> int:
     from .validation import registry
 
-    _setup_logging(None, a.quiet)  # each case's log and its progress go to stderr
+    setup_logging(None, a.quiet)  # each case's log and its progress go to stderr
     overrides = tuple(_overrides(a))
     if a.all:
         root = Path(a.output or "validation")
-        _check_output(root)
+        check_output(root)
         _threads(a.threads)
         summary = {}
         for name in registry.CASES:
@@ -206,7 +176,7 @@ def cmd_validate(a) -> int:
         print(json.dumps(result, indent=2))
         return 0 if result["pass"] else 1
     out = Path(a.output or f"validation/{a.name}")
-    _check_output(out)
+    check_output(out)
     _threads(a.threads)
     result = registry.run(a.name, out, quick=a.quick, overrides=overrides)
     print(json.dumps(result, indent=2))
@@ -297,28 +267,14 @@ def cmd_profiles(a) -> int:
 
 
 def cmd_compare(a) -> int:
-    from .analysis.plots import overlay
-    from .analysis.profiles import compare, read_profiles_csv
-    from .output.atomic import atomic_write_text
+    from .analysis.profiles import read_profiles_csv, write_comparison
 
     out = Path(a.output)
     sim_path = out / "profiles.csv"
     if not sim_path.exists():
         raise CaseError(str(sim_path), None, "not found: run `wcmps profiles OUT --times ...` first")
-    sim = read_profiles_csv(sim_path)
-    meas = read_profiles_csv(Path(a.measured))
-    results = compare(sim, meas, a.time_tolerance)
-    atomic_write_text(out / "compare.json", json.dumps({"measured": str(a.measured),
-                                                        "results": results}, indent=2) + "\n")
-    for (t, iface), (xm, zm) in meas.items():
-        match = [r for r in results if r["time"] == t and r["interface"] == iface][0]
-        if match["nrmse"] is None:
-            continue
-        xs, zs = sim[(match["simulated_time"], iface)]
-        overlay(out / f"compare_{iface}_t{t:g}.png", f"{iface}, t = {t:g} s: NRMSE "
-                f"{100 * match['nrmse']:.1f} %", "x (m)", "elevation (m)",
-                [{"x": xs, "y": zs, "label": "wcmps"},
-                 {"x": xm, "y": zm, "label": "measured", "style": "o"}])
+    results = write_comparison(out, read_profiles_csv(sim_path), Path(a.measured),
+                               a.time_tolerance)
     print(json.dumps(results, indent=2))
     return 0
 
@@ -330,6 +286,63 @@ def cmd_bench(a) -> int:
     print(json.dumps(run_bench(sizes=a.sizes, steps=a.steps, threads=a.threads, cases=a.cases,
                                repeats=a.repeats, overrides=a.set), indent=2))
     return 0
+
+
+def _study_args(a) -> dict:
+    return {"overrides": _overrides(a), "scheduler": a.scheduler, "workers": a.workers,
+            "threads_per_run": a.threads_per_run}
+
+
+def _study_exit(rows: list[dict]) -> int:
+    """0 when every run completed, 1 when one failed or blew up (recorded in the table)."""
+    return 0 if all(r["status"] == "completed" for r in rows) else 1
+
+
+def cmd_sweep(a) -> int:
+    from .studies import sweep
+
+    rows = sweep(a.case, a.output, a.grid, samples=a.samples, seed=a.seed,
+                 measured=a.measured, **_study_args(a))
+    print(json.dumps({"results": str(Path(a.output) / "results.csv"), "runs": len(rows),
+                      "completed": sum(r["status"] == "completed" for r in rows)}))
+    return _study_exit(rows)
+
+
+def cmd_converge(a) -> int:
+    from .studies import converge
+
+    rep = converge(a.case, a.output, levels=a.levels, ratio=a.ratio, metrics=a.metric,
+                   measured=a.measured, **_study_args(a))
+    print(json.dumps(rep, indent=2))
+    return 0 if all(s == "completed" for s in rep["status"]) else 1
+
+
+def cmd_calibrate(a) -> int:
+    from .studies import calibrate
+
+    best = calibrate(a.case, a.output, a.measured, a.param, budget=a.budget, seed=a.seed,
+                     **_study_args(a))
+    best.pop("table")
+    print(json.dumps(best, indent=2))
+    return 0
+
+
+def _study_parser(sub, name: str, help: str, description: str):
+    s = sub.add_parser(name, help=help, description=description)
+    s.add_argument("case", metavar="CASE.toml")
+    s.add_argument("-o", "--output", required=True, metavar="DIR",
+                   help="the study's folder: DIR/runs/<run>, DIR/results.csv, DIR/plots")
+    s.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
+                   help="override a key of every run")
+    s.add_argument("--allow-large", action="store_true", help=ALLOW_LARGE)
+    s.add_argument("--scheduler", metavar="ADDRESS",
+                   help="a running Dask scheduler, e.g. tcp://host:8786 (default: a "
+                   "LocalCluster on this machine, closed at the end)")
+    s.add_argument("--workers", type=_positive_int, metavar="N",
+                   help="runs at a time on the LocalCluster (default: cores / threads per run)")
+    s.add_argument("--threads-per-run", type=_positive_int, default=1, metavar="T",
+                   help="compute threads of each run (default 1)")
+    return s
 
 
 BENCH_CASES = ("dam_break_2d_water", "erodible_dam_break_2phase")
@@ -453,6 +466,49 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override a key of every benchmarked case, e.g. "
                    "--set \"physics.scheme='enhanced'\"")
     b.set_defaults(func=cmd_bench)
+    sw = _study_parser(sub, "sweep", "runs of a case over a grid of keys (Dask), one table",
+                       "Run CASE.toml for every combination of the --grid values (or --samples "
+                       "N Latin-hypercube points over KEY=LO:HI ranges), each run in "
+                       "DIR/runs/<name>, on a Dask cluster. Writes DIR/results.csv (one row per "
+                       "run: the swept values, status, wall time, every scalar of summary.json, "
+                       "of the validation's metrics when CASE is a shipped validation case, "
+                       "and of the comparison with --measured) and DIR/plots/<metric>_vs_<key>"
+                       ".png. Re-running skips completed runs, goes on with interrupted ones "
+                       "from their checkpoints and starts failed ones again.")
+    sw.add_argument("--grid", action="append", required=True, metavar="KEY=V1,V2,...",
+                    help="values of a key (TOML, commas inside [...] or quotes kept), or "
+                    "KEY=LO:HI with --samples; repeat for more keys (cartesian product)")
+    sw.add_argument("--samples", type=_positive_int, metavar="N",
+                    help="N Latin-hypercube points over the KEY=LO:HI ranges")
+    sw.add_argument("--seed", type=int, default=0, help="seed of --samples (default 0)")
+    sw.add_argument("--measured", metavar="FILE.csv",
+                    help="profiles (time, x, elevation, interface) to compare each run with: "
+                    "NRMSE per time and interface, and their mean, in the table")
+    sw.set_defaults(func=cmd_sweep)
+    cv = _study_parser(sub, "converge", "the case at l0, l0/r, l0/r^2: order, Richardson, GCI",
+                       "Run CASE.toml at --levels spacings l0, l0/r, ... (a sweep of "
+                       "particles.l0) and report for each metric the observed order of "
+                       "convergence, its Richardson estimate and the grid convergence index: "
+                       "DIR/converge.json, DIR/plots/convergence_<metric>.png.")
+    cv.add_argument("--levels", type=_positive_int, default=3, help="number of spacings (>= 3)")
+    cv.add_argument("--ratio", type=_positive_float, default=2.0, help="refinement ratio r")
+    cv.add_argument("--metric", action="append", metavar="NAME",
+                    help="a column of results.csv (the metrics. prefix may be left out); "
+                    "default: every metric that changes with l0")
+    cv.add_argument("--measured", metavar="FILE.csv", help="as for `wcmps sweep`")
+    cv.set_defaults(func=cmd_converge)
+    ca = _study_parser(sub, "calibrate", "parameters that best match measured profiles (Optuna)",
+                       "Minimise the mean NRMSE of CASE's profiles against --measured over the "
+                       "--param ranges with Optuna's TPE sampler, one trial per Dask worker at a "
+                       "time: every trial in DIR/results.csv, the best in DIR/best.json and its "
+                       "overlay on the measurement in DIR/best_compare_*.png.")
+    ca.add_argument("--measured", required=True, metavar="FILE.csv",
+                    help="profiles: time, x, elevation, interface (free_surface or bed)")
+    ca.add_argument("--param", action="append", required=True, metavar="KEY=LO:HI",
+                    help="a parameter and its range; repeat for more")
+    ca.add_argument("--budget", type=_positive_int, default=20, help="trials in all (default 20)")
+    ca.add_argument("--seed", type=int, default=0, help="the sampler's seed (default 0)")
+    ca.set_defaults(func=cmd_calibrate)
     return p
 
 

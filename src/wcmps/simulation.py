@@ -154,6 +154,8 @@ class Simulation:
         self._segment_start: float | None = None
         # called as on_step(model) after every step (validations record series with it)
         self.on_step = None
+        # the bar on a terminal; off, the log gets a line every tenth (a study's runs)
+        self.progress_bar = True
 
     # -- files --------------------------------------------------------------------------
     def prepare(self) -> None:
@@ -274,7 +276,7 @@ class Simulation:
     def run(self, end: float | None = None) -> dict:
         m = self.model
         end = m.case.time.end if end is None else end
-        progress = Progress(end, m.case.output.progress)
+        progress = Progress(end, m.case.output.progress and self.progress_bar)
         st = self.stats
         self.threads = ThreadChooser(requested())
         t0 = wall.perf_counter()
@@ -343,7 +345,7 @@ class Simulation:
         duration = m.case.time.relaxation
         log.info("relaxation: %g s of physical time from the initial lattice, then u = 0, t = 0",
                  duration)
-        progress = Progress(duration, m.case.output.progress, "relaxation: ")
+        progress = Progress(duration, m.case.output.progress and self.progress_bar, "relaxation: ")
         t0 = last = wall.perf_counter()
 
         def report(model: Model) -> None:

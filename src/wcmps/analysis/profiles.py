@@ -101,6 +101,31 @@ def compare(simulated: dict, measured: dict, time_tolerance: float) -> list[dict
     return results
 
 
+def write_comparison(out: Path, simulated: dict, measured_file: Path,
+                     time_tolerance: float = 1e-6) -> list[dict]:
+    """``compare`` against the profiles in ``measured_file``: ``out/compare.json`` and one
+    overlay plot per measured (time, interface), ``out/compare_<interface>_t<time>.png``."""
+    import json
+
+    from ..output.atomic import atomic_write_text
+    from .plots import overlay
+
+    meas = read_profiles_csv(measured_file)
+    results = compare(simulated, meas, time_tolerance)
+    atomic_write_text(out / "compare.json", json.dumps({"measured": str(measured_file),
+                                                        "results": results}, indent=2) + "\n")
+    for r in results:
+        if r["nrmse"] is None:
+            continue
+        t, iface = r["time"], r["interface"]
+        (xm, zm), (xs, zs) = meas[(t, iface)], simulated[(r["simulated_time"], iface)]
+        overlay(out / f"compare_{iface}_t{t:g}.png", f"{iface}, t = {t:g} s: NRMSE "
+                f"{100 * r['nrmse']:.1f} %", "x (m)", "elevation (m)",
+                [{"x": xs, "y": zs, "label": "wcmps"},
+                 {"x": xm, "y": zm, "label": "measured", "style": "o"}])
+    return results
+
+
 def snapshots(out: Path) -> list[tuple[float, Path]]:
     """(time, file) of the VTK snapshots a run listed in its ``particles.pvd``."""
     import xml.etree.ElementTree as ET

@@ -783,7 +783,7 @@ def run(name: str, out: Path, quick: bool = False, overrides: tuple[str, ...] = 
         first = v.setup(tuple(overrides)) if v.setup else []
     sim = simulate(case_file, out, first + list(overrides), v.monitor() if v.monitor else None)
     metrics = v.evaluate(sim, out, quick)
-    return _report(name, v, out, metrics,
+    return report(name, v, out, metrics,
                    {"l0": sim.model.l0, "particles": sim.model.particles.n,
                     "steps": sim.model.steps, "wall_time_s": sim.stats["wall_time_s"],
                     "quick": quick, "overrides": list(overrides)})
@@ -803,13 +803,13 @@ def judge_run(name: str, run: Path) -> dict:
             raise WcmpsError(f"{run / need}: not found; expected the folder of a finished run")
     summary = json.loads((run / "summary.json").read_text())
     case = load_case(run / "case.resolved.toml")
-    return _report(name, v, run, v.from_folder(run),
+    return report(name, v, run, v.from_folder(run),
                    {"l0": case.particles.l0, "particles": sum(summary["particles"].values()),
                     "steps": summary["steps"], "wall_time_s": summary["wall_time_s"],
                     "quick": False, "overrides": [], "from_run": str(run)})
 
 
-def _report(name: str, v: Validation, out: Path, metrics: dict, run_info: dict) -> dict:
+def report(name: str, v: Validation, out: Path, metrics: dict, run_info: dict) -> dict:
     passed = all(mv.get("pass", True) for mv in metrics.values() if isinstance(mv, dict))
     result = {"case": name, "pass": passed, "metrics": metrics, "run": run_info}
     atomic_write_text(out / "metrics.json", json.dumps(result, indent=2) + "\n")
