@@ -243,7 +243,7 @@ def test_calibrate_keeps_every_trial_and_resumes(tmp_path):
     """Trials on a coarse collapse against the profiles of one at mu1 = 0.40: the best is the
     trial with the least NRMSE, and a larger budget adds only the new trials."""
     case = str(CASES / "granular_collapse.toml")
-    sets = ["particles.l0=0.02", "time.end=0.1", "output.vtk_interval=0.05"]
+    sets = ["particles.l0=0.0125", "time.end=0.1", "output.vtk_interval=0.05"]
     ref = tmp_path / "ref"
     assert main(["run", case, "-o", str(ref), "-q", "--set", "materials.sediment.mu1=0.40"]
                 + _sets(sets)) == 0
