@@ -288,3 +288,21 @@ def test_samples_run_latin_hypercube_points(tmp_path):
     for r in rows:
         case = (out / "runs" / r["run"] / "case.resolved.toml").read_text()
         assert f"c0 = {float(r['physics.c0'])!r}" in case
+
+
+def test_one_at_a_time_varies_each_key_alone_around_the_case(tmp_path):
+    axes = plan.parse_axes(["a.x=1,2,3", "b.y=5,6"], None)
+    pts, names = plan.one_at_a_time(axes, {"a.x": "2", "b.y": "5"})
+    assert names == ["base", "x=1", "x=3", "y=6"]
+    assert pts == [{"a.x": "2", "b.y": "5"}, {"a.x": "1", "b.y": "5"},
+                   {"a.x": "3", "b.y": "5"}, {"a.x": "2", "b.y": "6"}]
+    out = tmp_path / "oat"
+    assert main(["sweep", POISEUILLE, "-o", str(out), "--one-at-a-time", "--grid",
+                 "materials.water.viscosity=1.0,2.0", "--grid", "physics.c0=12.0"]
+                + _sets(TINY)) == 0
+    rows = {r["run"]: r for r in table.read_csv(out / "results.csv")}
+    assert list(rows) == ["base", "viscosity=2.0", "c0=12.0"]
+    assert rows["c0=12.0"]["materials.water.viscosity"] == "1.0"  # the case's value
+    direct = tmp_path / "direct"
+    assert main(["run", POISEUILLE, "-o", str(direct), "-q"] + _sets(TINY)) == 0
+    assert _kinetic(out / "runs" / "base") == _kinetic(direct)

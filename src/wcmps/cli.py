@@ -302,7 +302,7 @@ def cmd_sweep(a) -> int:
     from .studies import sweep
 
     rows = sweep(a.case, a.output, a.grid, samples=a.samples, seed=a.seed,
-                 measured=a.measured, **_study_args(a))
+                 measured=a.measured, one_at_a_time=a.one_at_a_time, **_study_args(a))
     print(json.dumps({"results": str(Path(a.output) / "results.csv"), "runs": len(rows),
                       "completed": sum(r["status"] == "completed" for r in rows)}))
     return _study_exit(rows)
@@ -481,6 +481,10 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--samples", type=_positive_int, metavar="N",
                     help="N Latin-hypercube points over the KEY=LO:HI ranges")
     sw.add_argument("--seed", type=int, default=0, help="seed of --samples (default 0)")
+    sw.add_argument("--one-at-a-time", action="store_true",
+                    help="instead of the product: the case as it is (run 'base'), then each "
+                    "key at each of its values with the others at the case's (a sensitivity "
+                    "table)")
     sw.add_argument("--measured", metavar="FILE.csv",
                     help="profiles (time, x, elevation, interface) to compare each run with: "
                     "NRMSE per time and interface, and their mean, in the table")

@@ -118,6 +118,17 @@ def points(axes: list[Axis], samples: int | None = None, seed: int = 0) -> list[
             for i in range(samples)]
 
 
+def one_at_a_time(axes: list[Axis], base: dict[str, str]) -> tuple[list[dict[str, str]], list[str]]:
+    """The base case, then each key at each of its values with the others at the base's:
+    every run's values (all keys) and names (``base``, then the varied key's)."""
+    pts, names = [dict(base)], ["base"]
+    varied = [{a.key: v} for a in axes for v in a.values if v != base[a.key]]
+    for v, name in zip(varied, run_names(varied)):
+        pts.append(base | v)
+        names.append(name)
+    return pts, names
+
+
 def run_names(runs: list[dict[str, str]]) -> list[str]:
     """Folder names: ``mu1=0.35_l0=0.01`` from the last part of each key; with a hash of
     the full overrides where two runs would share a name or a name would be too long."""

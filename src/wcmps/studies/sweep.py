@@ -305,13 +305,39 @@ def execute(study: Study, scheduler: str | None = None, workers: int | None = No
     return tabulate(study, plots)
 
 
+def base_values(case_file, overrides: list[str], keys: list[str]) -> dict[str, str]:
+    """The values (TOML texts) the case gives these keys, its defaults filled in."""
+    import tomli_w
+
+    from ..case.loader import load_case
+
+    data = load_case(case_file, list(overrides)).model_dump(mode="python", exclude_none=True)
+    out = {}
+    for key in keys:
+        node = data
+        for part in key.split("."):
+            try:
+                node = node[int(part)] if isinstance(node, list) else node[part]
+            except (KeyError, IndexError, ValueError):
+                raise CaseError("--grid", key, "the case has no such key to vary around its "
+                                "value") from None
+        out[key] = tomli_w.dumps({"v": node}).split("=", 1)[1].strip()
+    return out
+
+
 def sweep(case, out, grid: list[str], samples: int | None = None, seed: int = 0,
           overrides: list[str] = (), measured=None, scheduler: str | None = None,
           workers: int | None = None, threads_per_run: int = 1, client=None,
-          progress: Callable[[str], None] | None = None) -> list[dict]:
-    """Python API of ``wcmps sweep``: ``grid`` as the ``--grid`` texts; returns the table."""
+          progress: Callable[[str], None] | None = None, one_at_a_time: bool = False) -> list[dict]:
+    """Python API of ``wcmps sweep``: ``grid`` as the ``--grid`` texts; returns the table.
+    ``one_at_a_time``: the case as it is, then each key at each of its values alone."""
     axes = plan.parse_axes(list(grid), samples)
-    points = plan.points(axes, samples, seed)
-    study = plan_study(case, out, points, [a.key for a in axes], overrides, measured,
-                       threads_per_run)
+    keys = [a.key for a in axes]
+    if one_at_a_time:
+        if samples is not None:
+            raise CaseError("--one-at-a-time", None, "varies listed values: expected no --samples")
+        points, names = plan.one_at_a_time(axes, base_values(case, overrides, keys))
+    else:
+        points, names = plan.points(axes, samples, seed), None
+    study = plan_study(case, out, points, keys, overrides, measured, threads_per_run, names)
     return execute(study, scheduler, workers, progress, client)

@@ -109,6 +109,8 @@ def plot(rows: list[dict], keys: list[str], folder: Path, metrics: list[str] | N
                 groups.setdefault(tuple(r[o] for o in others), []).append(r)
             texts = sorted({r[k] for r in done}, key=lambda s: (number(s) is None, number(s) or 0, s))
             numeric = all(number(t) is not None for t in texts)
+            if any(len(rs) > 1 for rs in groups.values()):  # lone points of other lines
+                groups = {g: rs for g, rs in groups.items() if len(rs) > 1}
             fig, ax = plt.subplots(figsize=(6, 4))
             for g, rs in sorted(groups.items()):
                 rs = sorted(rs, key=lambda r: texts.index(r[k]))
