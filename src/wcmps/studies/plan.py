@@ -84,7 +84,8 @@ def parse_axes(texts: list[str], samples: int | None, option: str = "--grid") ->
     axes = [parse_axis(t, option) for t in texts]
     keys = [a.key for a in axes]
     if len(set(keys)) != len(keys):
-        raise CaseError(option, None, f"a key is swept twice: {sorted(k for k in keys if keys.count(k) > 1)[0]}")
+        twice = sorted(k for k in keys if keys.count(k) > 1)[0]
+        raise CaseError(option, None, f"a key is swept twice: {twice}")
     if not axes:
         raise CaseError(option, None, "expected at least one KEY=V1,V2,... to sweep")
     if samples is None and any(a.is_range for a in axes):

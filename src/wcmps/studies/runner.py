@@ -93,11 +93,11 @@ def run(run_dir: Path) -> dict:
     """The run described by ``run_dir/study_run.json``, in this process; writes and returns
     its result."""
     from ..case.loader import load_case
-    from ..output.folder import setup_logging
     from ..errors import BlowUp
     from ..model import Model
     from ..output.atomic import atomic_write_text
     from ..output.checkpoint import list_checkpoints
+    from ..output.folder import setup_logging
     from ..simulation import Simulation
     from ..threads import request
     from ..validation import registry
@@ -124,7 +124,6 @@ def run(run_dir: Path) -> dict:
             else:
                 case = load_case(spec["case"], spec["overrides"])
                 sim = Simulation(Model(case, spec["case"]), run_dir, spec["case"])
-                sim.overrides = list(spec["overrides"])
                 sim.prepare()
             sim.progress_bar = False  # the workers share the study's terminal
             if v and v.monitor:
@@ -136,7 +135,8 @@ def run(run_dir: Path) -> dict:
                     result["metrics"] = _judge(spec, v, sim, run_dir)
                 except Exception as e:  # the run stands; its table row says why no metrics
                     log.error("%s", traceback.format_exc())
-                    result["message"] = f"no metrics ({spec['validation']}): {type(e).__name__}: {e}"
+                    result["message"] = (f"no metrics ({spec['validation']}): "
+                                         f"{type(e).__name__}: {e}")
             if spec.get("measured"):
                 result["compare"] = _compare(run_dir, sim.model.case, spec["measured"])
         except BlowUp as e:

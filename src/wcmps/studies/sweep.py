@@ -256,8 +256,9 @@ def execute(study: Study, scheduler: str | None = None, workers: int | None = No
             futures = {}
             try:
                 for r in sorted(todo, key=_cost, reverse=True):
-                    f = c.submit(runner.execute, str(r.folder), key=f"wcmps-{r.name}-{uuid.uuid4().hex[:8]}",
-                                 priority=_cost(r), pure=False)
+                    key = f"wcmps-{r.name}-{uuid.uuid4().hex[:8]}"  # a retry is a new task
+                    f = c.submit(runner.execute, str(r.folder), key=key, priority=_cost(r),
+                                 pure=False)
                     futures[f] = r.name
                 times, failed, started = [], 0, time.time()
                 write_table()

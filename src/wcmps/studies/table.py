@@ -92,7 +92,8 @@ def plotted_metrics(rows: list[dict]) -> list[str]:
     return out
 
 
-def plot(rows: list[dict], keys: list[str], folder: Path, metrics: list[str] | None = None) -> list[Path]:
+def plot(rows: list[dict], keys: list[str], folder: Path,
+         metrics: list[str] | None = None) -> list[Path]:
     """``folder/<metric>_vs_<key>.png`` for each metric and swept key: one line per
     combination of the other keys' values; a key with values that are not numbers is drawn
     at evenly spaced positions labelled by its values."""
@@ -107,7 +108,8 @@ def plot(rows: list[dict], keys: list[str], folder: Path, metrics: list[str] | N
             groups: dict[tuple, list[dict]] = {}
             for r in done:
                 groups.setdefault(tuple(r[o] for o in others), []).append(r)
-            texts = sorted({r[k] for r in done}, key=lambda s: (number(s) is None, number(s) or 0, s))
+            texts = sorted({r[k] for r in done},
+                           key=lambda s: (number(s) is None, number(s) or 0, s))
             numeric = all(number(t) is not None for t in texts)
             if any(len(rs) > 1 for rs in groups.values()):  # lone points of other lines
                 groups = {g: rs for g, rs in groups.items() if len(rs) > 1}
