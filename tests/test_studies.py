@@ -129,6 +129,9 @@ def test_a_run_that_blows_up_is_recorded_and_the_study_goes_on(tmp_path):
     done = runner.read_result(out / "runs" / rows["[1.0, 0.0]"]["run"])
     assert main(args) == 1
     assert runner.read_result(out / "runs" / rows["[1.0, 0.0]"]["run"]) == done
+    # the same folder for runs of other overrides is refused, before anything runs
+    assert main(args + ["--set", "physics.c0=3.0"]) == 2
+    assert runner.read_result(out / "runs" / rows["[1.0, 0.0]"]["run"]) == done
 
 
 def test_a_killed_study_resumes_and_ends_as_if_never_stopped(tmp_path):
