@@ -203,11 +203,17 @@ def _eta(runs: list[Run], done_times: list[float], workers: int, since: float) -
     mean = sum(done_times) / len(done_times) if done_times else None
     etas = [e for e in (_run_eta(r.folder, since) for r in left) if e is not None]
     unknown = min(len(left), workers) - len(etas)
-    if not left or ((unknown > 0 or len(left) > workers) and mean is None):
+    if not left or (unknown > 0 and mean is None):
         return ""
     going = max(etas + [mean] * max(0, unknown))
+    if len(left) > workers and mean is None:  # no run done yet to time the waiting ones by
+        return f", the runs under way done in {_duration(going)}"
     s = going + (mean or 0.0) * math.ceil(max(0, len(left) - workers) / max(1, workers))
-    return f", ETA {int(s // 60)} min {int(s % 60)} s" if s >= 60 else f", ETA {s:.0f} s"
+    return f", ETA {_duration(s)}"
+
+
+def _duration(s: float) -> str:
+    return f"{int(s // 60)} min {int(s % 60)} s" if s >= 60 else f"{s:.0f} s"
 
 
 def tabulate(study: Study, plots: bool = True) -> list[dict]:
