@@ -223,7 +223,7 @@ def test_eta_follows_the_runs_under_way(tmp_path):
     # a under way (80 s left), b and c waiting, one worker free after a: 80 + 2 x 30 s
     assert _eta(runs, [30.0], 1, since=0.0) == ", ETA 2 min 20 s"
     assert _eta(runs, [30.0], 1, since=time.time() + 10) == ", ETA 1 min 30 s"  # a stale log
-    assert _eta(runs, [], 1, since=0.0) == ", the runs under way done in 80 s"
+    assert _eta(runs, [], 1, since=0.0) == ", the runs under way done in 1 min 20 s"
     runs[1].result = runs[2].result = {"status": "completed"}
     assert _eta(runs, [30.0], 2, since=0.0) == ", ETA 1 min 20 s"
 
