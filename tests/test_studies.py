@@ -198,6 +198,8 @@ def test_richardson_recovers_order_and_limit():
     assert osc["convergence"] == "oscillatory" and osc["observed_order"] is None
     assert osc["uncertainty"] == pytest.approx(0.15)
     assert richardson(h, [1.0, 1.1, 1.3])["convergence"] == "divergent"
+    same = richardson(h, [1.3, 1.0, 1.0])  # the two finest agree
+    assert same["convergence"] == "converged" and same["richardson"] == 1.0
 
 
 def test_table_flattens_metrics_and_summary():

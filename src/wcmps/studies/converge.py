@@ -41,6 +41,9 @@ def richardson(h: list[float], f: list[float]) -> dict:
     if e21 == 0.0 and e32 == 0.0:
         return out | {"convergence": "unchanged", "observed_order": None, "richardson": f1,
                       "uncertainty": 0.0, "gci_fine": 0.0}
+    if e21 == 0.0:  # the two finest agree: no change left to extrapolate
+        return out | {"convergence": "converged", "observed_order": None, "richardson": f1,
+                      "uncertainty": 0.0, "gci_fine": 0.0}
     R = e21 / e32 if e32 != 0.0 else math.inf
     if not 0.0 < R < 1.0:
         half = 0.5 * (max(f[-3:]) - min(f[-3:]))
@@ -98,7 +101,7 @@ def converge(case, out, levels: int = 3, ratio: float = 2.0, metrics: list[str] 
             vals = [table.number(r.get(m)) for r in rows]
             if any(v is None for v in vals):
                 continue
-            report["metrics"][m.split(".", 1)[1]] = richardson(l0s, vals)
+            report["metrics"][m.split(".", 1)[1] if "." in m else m] = richardson(l0s, vals)
         _plot(out, l0s, report["metrics"])
     atomic_write_text(out / "converge.json", json.dumps(report, indent=2) + "\n")
     return report

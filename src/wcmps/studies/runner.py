@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import shutil
 import threading
 import time
@@ -73,9 +74,10 @@ def _compare(run_dir: Path, case, measured: str) -> dict:
     write_profiles_csv(run_dir / "profiles.csv", rows)
     results = write_comparison(run_dir, read_profiles_csv(run_dir / "profiles.csv"),
                                Path(measured))
-    got = [r["nrmse"] for r in results if r["nrmse"] is not None]
+    got = [r["nrmse"] for r in results if r["nrmse"] is not None and math.isfinite(r["nrmse"])]
     out = {f"nrmse.{r['interface']}.t{r['time']:g}": r["nrmse"] for r in results}
-    out["nrmse_mean"] = sum(got) / len(got) if len(got) == len(results) else None
+    # none where a profile could not be compared (no simulated profile, no point inside it)
+    out["nrmse_mean"] = sum(got) / len(got) if got and len(got) == len(results) else None
     return out
 
 
@@ -107,6 +109,8 @@ def run(run_dir: Path) -> dict:
     lock = _lock(run_dir)
     try:
         before = read_result(run_dir)
+        if before is not None and before.get("status") == "completed":
+            return before  # finished by an earlier task while this one waited for the lock
         v = registry.CASES.get(spec["validation"]) if spec.get("validation") else None
         resume = (before is None and (run_dir / "case.resolved.toml").exists()
                   and list_checkpoints(run_dir / "checkpoints") and not (v and v.monitor))

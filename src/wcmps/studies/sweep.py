@@ -64,7 +64,8 @@ def validation_of(case) -> str | None:
     return case.case.name if case.case.name in CASES else None
 
 
-def _check_case(case_file: Path, overrides: list[str], grid_texts: list[str]):
+def _check_case(case_file: Path, overrides: list[str], grid_texts: list[str],
+                option: str = "--grid"):
     """The case with these overrides, or a CaseError that names the --grid value at fault."""
     from ..case.geometry import check_size
     from ..case.loader import load_case
@@ -75,8 +76,8 @@ def _check_case(case_file: Path, overrides: list[str], grid_texts: list[str]):
         return case
     except CaseError as e:
         for text in grid_texts:
-            if e.file == f"--set {text}":
-                raise CaseError(f"--grid {text}", e.key, e.expected) from None
+            if e.file == f"--set {text}" or (e.file == "--set" and e.key == text):
+                raise CaseError(f"{option} {text}", e.key, e.expected) from None
         raise
 
 
@@ -95,7 +96,7 @@ def _check_measured(measured: Path, case, file: str) -> None:
 
 def plan_study(case_file, out, points: list[dict[str, str]], keys: list[str],
                overrides: list[str] = (), measured=None, threads_per_run: int = 1,
-               names: list[str] | None = None) -> Study:
+               names: list[str] | None = None, option: str = "--grid") -> Study:
     """Checks every run's case (a bad key or value is a CaseError before anything runs)
     and that DIR's runs, if any, are runs of this study."""
     case_file, out = Path(case_file).resolve(), Path(out)
@@ -107,10 +108,11 @@ def plan_study(case_file, out, points: list[dict[str, str]], keys: list[str],
     measured = Path(measured).resolve() if measured else None
     names = names or plan.run_names(points)
     sha = _sha256(case_file)
+    measured_sha = _sha256(measured) if measured else None
     runs, validation = [], None
     for name, p in zip(names, points):
         texts = [f"{k}={v}" for k, v in p.items()]
-        case = _check_case(case_file, list(overrides) + texts, texts)
+        case = _check_case(case_file, list(overrides) + texts, texts, option)
         validation = validation_of(case)
         if measured:
             _check_measured(measured, case, str(case_file))
@@ -118,9 +120,11 @@ def plan_study(case_file, out, points: list[dict[str, str]], keys: list[str],
         spec = folder / runner.SPEC
         if spec.exists():
             old = json.loads(spec.read_text())
-            if old.get("case_sha256") != sha or old.get("overrides") != list(overrides) + texts:
-                raise CaseError(str(folder), None, "holds a run of another case or other "
-                                "overrides: give the study another -o DIR")
+            if (old.get("case_sha256") != sha or old.get("overrides") != list(overrides) + texts
+                    or old.get("measured_sha256") != measured_sha):
+                raise CaseError(str(folder), None, "holds a run of another case, other "
+                                "overrides or another --measured file: give the study "
+                                "another -o DIR")
         runs.append(Run(name, p, folder, runner.read_result(folder)))
     return Study(case_file, out, list(keys), runs, list(overrides), measured, validation,
                  threads_per_run)
@@ -132,6 +136,7 @@ def _write_spec(study: Study, r: Run) -> None:
             "overrides": study.overrides + [f"{k}={v}" for k, v in r.params.items()],
             "params": r.params, "validation": study.validation,
             "measured": str(study.measured) if study.measured else None,
+            "measured_sha256": _sha256(study.measured) if study.measured else None,
             "threads": study.threads_per_run}
     atomic_write_text(r.folder / runner.SPEC, json.dumps(spec, indent=2) + "\n")
 
@@ -152,7 +157,11 @@ class Client:
 
         self.cluster = None
         if scheduler:
-            self.client = DaskClient(scheduler, timeout="30s")
+            try:
+                self.client = DaskClient(scheduler, timeout="30s")
+            except (OSError, TimeoutError, ValueError) as e:
+                raise CaseError("--scheduler", None, f"cannot reach the Dask scheduler at "
+                                f"{scheduler!r} ({type(e).__name__}: {e})") from None
         else:
             # Numba's pool sized to the run: idle OpenMP threads spin, and with two runs on
             # two cores that made each 1.23x slower (docs/studies.md). No memory limit of
@@ -227,40 +236,41 @@ def tabulate(study: Study, plots: bool = True) -> list[dict]:
 
 def execute(study: Study, scheduler: str | None = None, workers: int | None = None,
             progress: Callable[[str], None] | None = None, client=None,
-            plots: bool = True) -> list[dict]:
-    """Runs what is not done yet; returns the table (one dict per run, in the study's
-    order) and writes ``results.csv``. ``client``: an existing Dask client (e.g. on a
-    dask-jobqueue cluster), used as it is."""
+            plots: bool = True, rerun_failed: bool = True, lock: bool = True) -> list[dict]:
+    """Runs what is not done yet (``rerun_failed``: the runs that failed too); returns the
+    table (one dict per run, in the study's order) and writes ``results.csv``. ``client``:
+    an existing Dask client (e.g. on a dask-jobqueue cluster), used as it is. ``lock``:
+    take DIR's lock (False: the caller holds it)."""
+    import contextlib
+
     from distributed import wait
 
     from ..output.lock import FolderLock
 
     say = progress or (lambda s: print(s, file=sys.stderr, flush=True))
     study.out.mkdir(parents=True, exist_ok=True)
-    todo = []
-    for r in study.runs:
-        if r.result is None or r.result.get("status") != "completed":
-            todo.append(r)
+    todo = [r for r in study.runs
+            if r.result is None or (rerun_failed and r.result.get("status") != "completed")]
     rows = {r.name: r for r in study.runs}
 
     def write_table() -> list[dict]:
         return tabulate(study, plots=False)
 
-    with FolderLock(study.out):
+    with FolderLock(study.out) if lock else contextlib.nullcontext():
         skipped = len(study.runs) - len(todo)
         say(f"study: {len(study.runs)} runs, {skipped} already completed, {len(todo)} to run")
         if todo:
-            for r in todo:
-                _write_spec(study, r)
-                if r.result is not None:
-                    r.result = None  # a failed attempt is run again
             workers = workers or min(len(todo), default_workers(study.threads_per_run))
+            # the cluster first: a scheduler that cannot be reached leaves no run behind
             own = None if client is not None else Client(scheduler, workers, study.threads_per_run)
             c = client if client is not None else own.client
             if client is not None or scheduler:
                 workers = max(1, len(c.scheduler_info().get("workers", {})))
             futures = {}
             try:
+                for r in todo:
+                    _write_spec(study, r)
+                    r.result = None  # a failed attempt is run again
                 for r in sorted(todo, key=_cost, reverse=True):
                     key = f"wcmps-{r.name}-{uuid.uuid4().hex[:8]}"  # a retry is a new task
                     f = c.submit(runner.execute, str(r.folder), key=key, priority=_cost(r),
