@@ -32,6 +32,7 @@ def test_values_split_outside_brackets_and_quotes():
     assert plan.split_values("1.0, 2") == ["1.0", "2"]
     assert plan.split_values("[1.0, 0.0],[2.0, 0.0]") == ["[1.0, 0.0]", "[2.0, 0.0]"]
     assert plan.split_values("'a,b','c'") == ["'a,b'", "'c'"]
+    assert plan.split_values('"a\\",b","c"') == ['"a\\",b"', '"c"']
 
 
 def test_grid_is_the_cartesian_product_in_a_fixed_order():

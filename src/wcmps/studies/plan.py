@@ -35,10 +35,16 @@ class Axis:
 def split_values(text: str) -> list[str]:
     """Values separated by commas outside brackets, braces and quotes, so that an array
     (``[1.0, 0.0]``) or a string with a comma is one value."""
-    out, depth, quote, cur = [], 0, "", []
+    out, depth, quote, cur, escaped = [], 0, "", [], False
     for ch in text:
         if quote:
-            quote = "" if ch == quote else quote
+            # a TOML basic string ("...") escapes with a backslash; a literal one ('...') not
+            if escaped:
+                escaped = False
+            elif ch == "\\" and quote == '"':
+                escaped = True
+            elif ch == quote:
+                quote = ""
         elif ch in "'\"":
             quote = ch
         elif ch in "[{":
