@@ -22,6 +22,7 @@ import hashlib
 import os
 import pickle
 import shutil
+import signal
 import struct
 import subprocess
 import sys
@@ -180,6 +181,9 @@ def _compile_from_cache_only() -> None:
 
 def _serve() -> None:
     """The compiling child: compile what the parent asks, answer None or the error."""
+    # Ctrl-C reaches the whole process group: the parent decides, and this child ends when
+    # the parent closes the pipe (no traceback of its own on the terminal)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     stdin, stdout = sys.stdin.buffer, sys.stdout.buffer
     while True:
         head = stdin.read(8)
@@ -192,8 +196,11 @@ def _serve() -> None:
         except Exception as e:  # reported by the parent, which names the kernel
             reply = f"{type(e).__name__}: {e}"
         data = pickle.dumps(reply)
-        stdout.write(struct.pack("<Q", len(data)) + data)
-        stdout.flush()
+        try:
+            stdout.write(struct.pack("<Q", len(data)) + data)
+            stdout.flush()
+        except BrokenPipeError:  # the parent is gone (interrupted while this compiled)
+            return
 
 
 def configure() -> Path:

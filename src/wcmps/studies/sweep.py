@@ -147,6 +147,14 @@ def _cost(r: Run) -> float:
     return -math.log(l0) if l0 else 0.0
 
 
+def _ignore_sigint() -> None:
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 class Client:
     """A Dask client on ``scheduler`` (an address), or on a LocalCluster of ``workers``
     processes with one task each, made for the study and closed after it."""
@@ -173,6 +181,9 @@ class Client:
                                             silence_logs=logging.ERROR, memory_limit=0,
                                             env={"NUMBA_NUM_THREADS": str(threads_per_run)})
             self.client = DaskClient(self.cluster)
+            # Ctrl-C reaches every process of the group: this one closes the cluster, and the
+            # workers it ends should not each print a traceback of their own
+            self.client.run(_ignore_sigint)
 
     def close(self) -> None:
         try:
