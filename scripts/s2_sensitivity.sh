@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # S2's d_s(t) against mu1, mu2, I0 and eta_max, each +-10 % with the others as shipped
-# (issue "S2", item 2), at l0 = 2.5 cm: 9 runs of the 120 s (each about 23 min alone on one
+# (docs/validation.md, S2), at l0 = 2.5 cm: 9 runs of the 120 s (each about 23 min alone on one
 # core), judged as `wcmps validate seawall_scour` judges a run (d_s at 40, 80, 120 s in
 # OUT/results.csv as metrics.*), e.g.
 #   scripts/s2_sensitivity.sh runs/s2_sensitivity
