@@ -92,6 +92,15 @@ def test_validate_seawall_scour_quick_runs_the_whole_chain(tmp_path):
     assert lines[0].split(",") == list(COLUMNS)
     assert [float(r.split(",")[0]) for r in lines[1:]] == pytest.approx([0, 0.5, 1, 1.5, 2],
                                                                            abs=1e-3)
+    # the mean d_s before each mark, from the CSV's rows in that span
+    t, ds = np.array([[float(v) for v in r.split(",")[:2]] for r in lines[1:]]).T
+    span = m["scour_depth_mean_span_s"]
+    assert span == pytest.approx(0.5)  # a short run: one sampling interval
+    for mark, mean in m["scour_depth_mean_m"].items():
+        first, last = (int(np.argmin(np.abs(t - x))) for x in (float(mark) - span, float(mark)))
+        near = ds[first:last + 1]
+        assert near.size == 2 and mean == pytest.approx(near.mean(), rel=1e-5)  # CSV: 6 digits
+        assert m["scour_depth_scatter_m"][mark] == pytest.approx(near.std(), abs=1e-6)
     times = {float(r.split(",")[0]) for r in (out / "profiles.csv").read_text().splitlines()[1:]}
     assert len(times) == 4 and min(times) == 0.0
     for name in ("scour.png", "profiles.png", "snapshot_speed_t2.00.png",

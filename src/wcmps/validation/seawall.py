@@ -12,7 +12,8 @@ with ``wcmps run`` and continued with ``wcmps restart`` across sessions
   sixth of a shorter run), from the accounting's counts: q = Δcount · l0² / Δt;
 * the scour hole (analysis/scour.py) grows fast at first and then more slowly: d_s at
   40, 80 and 120 s (a third, two thirds and the end of a shorter run; with the hole's depth
-  below the bed around it, reported), and the mean rate
+  below the bed around it, and the mean and standard deviation of d_s over the 10 s before
+  each mark, reported), and the mean rate
   over the first third above that over the rest; the hole stays off the tank floor and its
   ridge inside the sand box.
 
@@ -35,12 +36,18 @@ from ..analysis.scour import plot_scour, scour_series, write_scour_csv
 from ..analysis.transport import transport
 
 SNAPSHOT_AT = 5.0            # the paper's figure 10
+EVERY = 0.5                  # d_s(t) sampled every half second (the issue's d_s(t))
 
 
 def _sand_box(case) -> tuple[float, float, float]:
     """(x0, x1, floor) of the sand: the fill of phase sediment."""
     f = next(f for f in case.fluid if f.phase == "sediment")
     return f.min[0], f.max[0], f.min[-1]
+
+
+def _nearest(t: np.ndarray, tm: float) -> int:
+    """The sample nearest ``tm`` (snapshots fall a step after their nominal times)."""
+    return int(np.argmin(np.abs(t - tm)))
 
 
 def _probes(out: Path) -> dict[str, np.ndarray]:
@@ -63,7 +70,7 @@ def evaluate_folder(out: Path) -> dict:
     l0, dim = case.particles.l0, case.dim
     end = case.time.end
     x0, x1, floor = _sand_box(case)
-    z0, rows = scour_series(out, case, (x0, x1), 0.5)
+    z0, rows = scour_series(out, case, (x0, x1), EVERY)
     write_scour_csv(out / "scour.csv", rows)
     plot_scour(out / "scour.png", rows, f"{case.case.name}: the scour hole")
     t = np.array([r["time"] for r in rows])
@@ -72,6 +79,13 @@ def evaluate_folder(out: Path) -> dict:
     at = {f"{tm:g}": float(np.interp(tm, t, ds)) for tm in marks}
     local = np.array([r["local_depth"] for r in rows])
     at_local = {f"{tm:g}": float(np.interp(tm, t, local)) for tm in marks}
+    # d_s at one instant scatters by about 5 % between snapshots half a second apart (the
+    # hole's floor is a few particles that the jet stirs): the mean over the span before each
+    # mark is what a comparison of two runs should read
+    span = max(min(10.0, end / 12), EVERY)
+    near = {f"{tm:g}": ds[_nearest(t, tm - span):_nearest(t, tm) + 1] for tm in marks}
+    mean_before = {k: float(d.mean()) for k, d in near.items()}
+    scatter_before = {k: float(d.std()) for k, d in near.items()}
     d1, d3 = at[f"{marks[0]:g}"], at[f"{marks[2]:g}"]
     early = d1 / marks[0]
     late = (d3 - d1) / (marks[2] - marks[0])
@@ -96,7 +110,7 @@ def evaluate_folder(out: Path) -> dict:
         broken += int(np.count_nonzero(p[0] + e - lf - r != p))
     window = min(20.0, end / 6)
     tp = pr["time"]
-    k0 = int(np.argmin(np.abs(tp - (tp[-1] - window))))
+    k0 = _nearest(tp, tp[-1] - window)
     dt = tp[-1] - tp[k0]
     vol = l0 ** dim  # a particle's volume: per metre of width, l0² in 2D
     q_in = (pr["entered_water"][-1] - pr["entered_water"][k0]) * vol / dt
@@ -116,7 +130,9 @@ def evaluate_folder(out: Path) -> dict:
                                        2 * l0, upper=False),
         "ridge_inside_the_sand_m": metric(
             x1 - float(np.nanmax([r["x_ridge"] for r in rows] + [x0])), 0.0, upper=False),
-        "scour_depth_m": at, "initial_bed_m": z0, "scour_depth_end_m": float(ds[-1]),
+        "scour_depth_m": at, "scour_depth_mean_m": mean_before,
+        "scour_depth_scatter_m": scatter_before, "scour_depth_mean_span_s": span,
+        "initial_bed_m": z0, "scour_depth_end_m": float(ds[-1]),
         # the hole below the bed around it: d_s less what the stream took off the whole bed
         "local_scour_depth_m": at_local,
         "x_deepest_end_m": rows[-1]["x_deepest"], "hole_length_end_m": rows[-1]["hole_length"],
