@@ -55,6 +55,15 @@ def test_a_row_that_exactly_fills_its_slots_is_built_again():
     nl.cap = int(np.diff(nl.start).max())  # the fullest rows fill their slots exactly
     nl.build(x, np.zeros(n, np.uint8), cell_start)
     assert {(i, int(j)) for i in range(n) for j in nl.pairs_of(i)} == brute_force_pairs(x, cut)
+    # the same for the close sub-list: its fullest rows (4 lattice neighbours at 1.2
+    # spacings) fill the slots exactly, and farther pairs of the row follow
+    nl = NeighborList(grid, cut, 0.0, 1.2 / 15)
+    nl.close_cap = 4
+    nl.build(x, np.zeros(n, np.uint8), cell_start)
+    close = [(i, int(j)) for i in range(n)
+             for j in nl.close_nbr[nl.close_start[i]: nl.close_start[i + 1]]]
+    assert int(np.diff(nl.close_start).max()) == 4 and nl.close_cap > 4
+    assert set(close) == brute_force_pairs(x, 1.2 / 15)
 
 
 def test_boundary_particles_list_only_fluid():

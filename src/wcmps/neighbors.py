@@ -149,6 +149,21 @@ def _wrap(c, nc, periodic):
     return c
 
 
+@njit(inline="always", cache=True)
+def _strip(cx, reach, nc, periodic):
+    """The cells cx − reach .. cx + reach of one row as at most two runs of consecutive
+    x indices, in the order of increasing offset (lo1, hi1, lo2, hi2; hi inclusive, an
+    empty run has hi < lo): across a periodic face the run wraps; a wall face cuts it."""
+    lo, hi = cx - reach, cx + reach
+    if not periodic:
+        return max(lo, 0), min(hi, nc - 1), 0, -1
+    if lo < 0:
+        return lo + nc, nc - 1, 0, hi
+    if hi >= nc:
+        return lo, nc - 1, 0, hi - nc
+    return lo, hi, 0, -1
+
+
 def _pairs_copy(D, WRAP):
     @njit(parallel=True, cache=True)
     def _pairs(x, kind, coords, order, start, nc, reach, box, periodic, dim, rc2, cap, nbr):
@@ -156,10 +171,13 @@ def _pairs_copy(D, WRAP):
         and return the counts, more than ``cap`` for a row that did not fit. Cell c holds rows
         ``order[start[c]:start[c+1]]``, or those rows themselves when ``order`` is empty.
 
-        Every candidate is stored and the count advances only for a neighbour: no branch on
-        the distance test, which goes either way at random once the particles have mixed (the
-        build took 1.5 times as long with it). The row's last slot takes the stores once the
-        row is full, so a row of exactly ``cap`` neighbours is reported as not fitting."""
+        The cells of a stencil row are consecutive in the cell order, so their particles
+        are one run of rows (two across a periodic face): one loop per run instead of one
+        per cell, in the same order. Every candidate is stored and the count advances only
+        for a neighbour: no branch on the distance test, which goes either way at random
+        once the particles have mixed (the build took 1.5 times as long with it). The row's
+        last slot takes the stores once the row is full, so a row of exactly ``cap``
+        neighbours is reported as not fitting."""
         n = x.shape[0]
         counts = np.zeros(n, dtype=np.int64)
         zr = reach if D == 3 else 0
@@ -169,6 +187,7 @@ def _pairs_copy(D, WRAP):
             cnt = 0
             bnd = kind[i] != FLUID
             base = i * cap
+            lo1, hi1, lo2, hi2 = _strip(coords[i, 0], reach, nc[0], periodic[0])
             for dz in range(-zr, zr + 1):
                 cz = _wrap(coords[i, 2] + dz, nc[2], periodic[2])
                 if cz < 0:
@@ -178,12 +197,10 @@ def _pairs_copy(D, WRAP):
                     if cy < 0:
                         continue
                     row = nc[0] * (cy + nc[1] * cz)
-                    for dx in range(-reach, reach + 1):
-                        cx = _wrap(coords[i, 0] + dx, nc[0], periodic[0])
-                        if cx < 0:
+                    for lo, hi in ((lo1, hi1), (lo2, hi2)):
+                        if hi < lo:
                             continue
-                        c = cx + row
-                        for jj in range(start[c], start[c + 1]):
+                        for jj in range(start[row + lo], start[row + hi + 1]):
                             j = order[jj] if ordered else jj
                             rx, ry, rz = pair_vector(x, i, j, D, box, periodic, WRAP)
                             # boundary particles list fluid neighbours only
@@ -231,27 +248,33 @@ def _compact(nbr, cap, counts, offsets):
         a = b
 
 
-@njit(parallel=True, cache=True)
-def _close_pairs(x, kind, start, nbr, rc2, dim, box, periodic, cap, out):
-    """Write the fluid–fluid pairs of the list closer than sqrt(rc2), in the list's order,
-    to ``out[i*cap:]`` (at most ``cap`` of them) and return the full counts."""
-    n = x.shape[0]
-    counts = np.zeros(n, dtype=np.int64)
-    for i in prange(n):
-        if kind[i] != FLUID:
-            continue
-        c = 0
-        for k in range(start[i], start[i + 1]):
-            j = nbr[k]
-            if kind[j] != FLUID:
+def _close_pairs_copy(D, WRAP):
+    @njit(parallel=True, cache=True)
+    def _close_pairs(x, kind, start, nbr, rc2, dim, box, periodic, cap, out):
+        """Write the fluid–fluid pairs of the list closer than sqrt(rc2), in the list's
+        order, to ``out[i*cap:]`` (fewer than ``cap`` of them) and return the counts, more
+        than ``cap`` for a row that did not fit. Stored without a branch, as in ``_pairs``:
+        the row's last slot takes the stores once the row is full."""
+        n = x.shape[0]
+        counts = np.zeros(n, dtype=np.int64)
+        last = cap - 1
+        for i in prange(n):
+            if kind[i] != FLUID:
                 continue
-            rx, ry, rz = pair_vector(x, i, j, dim, box, periodic)
-            if rx * rx + ry * ry + rz * rz < rc2:
-                if c < cap:
-                    out[i * cap + c] = j
-                c += 1
-        counts[i] = c
-    return counts
+            c = 0
+            base = i * cap
+            for k in range(start[i], start[i + 1]):
+                j = nbr[k]
+                rx, ry, rz = pair_vector(x, i, j, D, box, periodic, WRAP)
+                ok = (rx * rx + ry * ry + rz * rz < rc2) & (kind[j] == FLUID)
+                out[base + min(c, last)] = j
+                c += 1 if ok else 0
+            counts[i] = c + 1 if c == cap else c
+        return counts
+    return _close_pairs
+
+
+_close_pairs = by_geometry(_close_pairs_copy)
 
 
 def _slots(most: int) -> int:
