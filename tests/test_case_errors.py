@@ -85,6 +85,24 @@ def test_run_refuses_to_overwrite_a_run(tmp_path, capsys):
     assert (out / "case.resolved.toml").read_text() == "x"
 
 
+def test_overwrite_replaces_every_file_of_the_earlier_run(tmp_path):
+    """Nothing of the earlier run survives to be read as the new one's (a metrics.json of
+    its validation, its plots, a later checkpoint); a file of the user's stays."""
+    out = tmp_path / "out"
+    short = ("--set", "particles.l0=0.02", "--set", "time.max_steps=3", "-q")
+    assert run_cli("run", CASES / "koshizuka_oka.toml", "-o", out, *short) == 0
+    stale = ("metrics.json", "report.md", "profiles.csv", "compare_free_surface.png",
+             "checkpoints/ckpt_999999999.h5", "vtk/stale.vtu")
+    for f in stale:
+        (out / f).parent.mkdir(exist_ok=True)
+        (out / f).write_text("earlier")
+    (out / "notes.txt").write_text("mine")
+    assert run_cli("run", CASES / "koshizuka_oka.toml", "-o", out, "--overwrite", *short) == 0
+    assert [f for f in stale if (out / f).exists()] == []
+    assert (out / "notes.txt").read_text() == "mine"
+    assert (out / "summary.json").exists() and (out / "case.resolved.toml").exists()
+
+
 def test_case_from_python_equals_file():
     import tomllib
 

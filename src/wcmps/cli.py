@@ -6,12 +6,11 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import shutil
 import sys
 from pathlib import Path
 
 from .errors import CaseError, WcmpsError
-from .output.folder import check_output, setup_logging
+from .output.folder import check_output, clear_run, setup_logging
 
 log = logging.getLogger("wcmps")
 
@@ -77,11 +76,7 @@ def cmd_run(a) -> int:
         raise CaseError(str(out), None, f"cannot make the output folder ({e.strerror})") from None
     with FolderLock(out):  # a run still writing there keeps it: nothing is replaced
         if a.overwrite:
-            for sub in ("vtk", "checkpoints"):
-                shutil.rmtree(out / sub, ignore_errors=True)
-            for f in ("particles.pvd", "summary.json", "probes.csv", "run.log",
-                      "case.resolved.toml"):
-                (out / f).unlink(missing_ok=True)
+            clear_run(out)
         setup_logging(out, a.quiet)
         sim = Simulation(model, out, str(a.case))
         sim.prepare()

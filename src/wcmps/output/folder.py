@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import os
+import shutil
 import sys
 from pathlib import Path
 
@@ -27,6 +28,24 @@ def check_output(out: Path) -> None:
         raise CaseError(str(out), None, f"cannot make the output folder: {parent} is a file")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise CaseError(str(out), None, f"cannot write the output: {parent} is not writable")
+
+
+# what a run (`wcmps run`, a study's run and its evaluation) writes into OUT
+RUN_FOLDERS = ("vtk", "checkpoints")
+RUN_FILES = ("particles.pvd", "summary.json", "probes.csv", "run.log", "case.resolved.toml",
+             "metrics.json", "report.md", "profiles.csv", "compare.json", "probes.png",
+             "snapshot_final.png")
+
+
+def clear_run(out: Path, extra: tuple[str, ...] = ()) -> None:
+    """Removes an earlier run's output from ``out`` (and the files ``extra`` names), so that
+    nothing of it is mistaken for the new run's; anything else in ``out`` stays."""
+    for sub in RUN_FOLDERS:
+        shutil.rmtree(out / sub, ignore_errors=True)
+    for f in RUN_FILES + extra:
+        (out / f).unlink(missing_ok=True)
+    for f in out.glob("compare_*.png"):
+        f.unlink()
 
 
 def setup_logging(out: Path | None, quiet: bool = False, console: bool = True) -> None:

@@ -19,7 +19,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-import shutil
 import threading
 import time
 import traceback
@@ -27,10 +26,6 @@ from pathlib import Path
 
 SPEC = "study_run.json"
 RESULT = "result.json"
-# what `wcmps run` writes into OUT, removed before a run starts again from the beginning
-_RUN_FILES = ("particles.pvd", "summary.json", "probes.csv", "case.resolved.toml", "metrics.json",
-              "report.md", "profiles.csv", "compare.json", RESULT)
-
 log = logging.getLogger("wcmps")
 
 
@@ -52,15 +47,6 @@ def _lock(run_dir: Path):
         except CaseError:
             time.sleep(0.5)
     return FolderLock(run_dir).acquire()
-
-
-def _fresh(run_dir: Path) -> None:
-    for sub in ("vtk", "checkpoints"):
-        shutil.rmtree(run_dir / sub, ignore_errors=True)
-    for f in _RUN_FILES:
-        (run_dir / f).unlink(missing_ok=True)
-    for f in run_dir.glob("compare_*.png"):
-        f.unlink()
 
 
 def _compare(run_dir: Path, case, measured: str) -> dict:
@@ -99,7 +85,7 @@ def run(run_dir: Path) -> dict:
     from ..model import Model
     from ..output.atomic import atomic_write_text
     from ..output.checkpoint import list_checkpoints
-    from ..output.folder import setup_logging
+    from ..output.folder import clear_run, setup_logging
     from ..simulation import Simulation
     from ..threads import request
     from ..validation import registry
@@ -115,7 +101,7 @@ def run(run_dir: Path) -> dict:
         resume = (before is None and (run_dir / "case.resolved.toml").exists()
                   and list_checkpoints(run_dir / "checkpoints") and not (v and v.monitor))
         if not resume:
-            _fresh(run_dir)
+            clear_run(run_dir, (RESULT,))
         setup_logging(run_dir, console=False)  # the study's terminal shows its own progress
         request(spec.get("threads"))
         t0 = time.time()

@@ -51,6 +51,8 @@ class Study:
     measured: Path | None = None
     validation: str | None = None
     threads_per_run: int = 1
+    case_sha256: str = ""               # the files' digests when the study was planned
+    measured_sha256: str | None = None
 
 
 def _sha256(path: Path) -> str:
@@ -127,16 +129,16 @@ def plan_study(case_file, out, points: list[dict[str, str]], keys: list[str],
                                 "another -o DIR")
         runs.append(Run(name, p, folder, runner.read_result(folder)))
     return Study(case_file, out, list(keys), runs, list(overrides), measured, validation,
-                 threads_per_run)
+                 threads_per_run, sha, measured_sha)
 
 
 def _write_spec(study: Study, r: Run) -> None:
     r.folder.mkdir(parents=True, exist_ok=True)
-    spec = {"case": str(study.case), "case_sha256": _sha256(study.case),
+    spec = {"case": str(study.case), "case_sha256": study.case_sha256,
             "overrides": study.overrides + [f"{k}={v}" for k, v in r.params.items()],
             "params": r.params, "validation": study.validation,
             "measured": str(study.measured) if study.measured else None,
-            "measured_sha256": _sha256(study.measured) if study.measured else None,
+            "measured_sha256": study.measured_sha256,
             "threads": study.threads_per_run}
     atomic_write_text(r.folder / runner.SPEC, json.dumps(spec, indent=2) + "\n")
 
