@@ -15,3 +15,12 @@ def run_cli(*args: str) -> int:
     from wcmps.cli import main
 
     return main([str(a) for a in args])
+
+
+def no_diffusion(n: int) -> tuple:
+    """The trailing arguments of ``stepping.predictor`` that its copies without the
+    diffusive term do not read (p, nd, rho0, cls, n0_eos, c0, delta, dn)."""
+    import numpy as np
+
+    return (np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n, np.uint8), 0.0, 0.0, 0.0,
+            np.zeros(n))

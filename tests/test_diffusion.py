@@ -14,7 +14,7 @@ from wcmps.model import Model
 from wcmps.output.checkpoint import list_checkpoints, load_checkpoint
 from wcmps.particles import FLUID, SEDIMENT, Particles
 from wcmps.physics.diffusion import DELTA, classes
-from wcmps.stepping import predictor_diffusive
+from wcmps.stepping import predictor
 
 ENHANCED = "physics.scheme='enhanced'"
 NO_RAMP = ["physics.gravity_ramp=0.0", "time.relaxation=0.0"]  # static_bed's; none elsewhere
@@ -26,11 +26,11 @@ def _dn(m, p):
     dn, cls = np.zeros(P.n), np.zeros(P.n, np.uint8)
     classes(P.kind, P.phase, P.nd, P.noff, ph.beta * m.n0, cls)
     xs, us = np.zeros_like(P.x), np.zeros_like(P.x)
-    predictor_diffusive(P.x, P.u, m.pk, P.rho, P.eta, P.kind, m.nlist.start, m.nlist.nbr, m.re,
-                        m.n0, m.lattice.lam, m.dim, g.box, g.periodic, m.g, m.dt, ph.alpha,
-                        m.wall_visc, m.wall_velocity.frames(m), m.nu_art, xs, us, m.conservative,
-                        m.lattice.m1, p, P.nd,
-                        P.rho0, cls, m.n0_eos, ph.c0, DELTA, dn)
+    assert m._predictor.copies is predictor.copies and m.enhanced
+    m._predictor(P.x, P.u, m.pk, P.rho, P.eta, P.kind, m.nlist.start, m.nlist.nbr, m.re, m.n0,
+                 m.lattice.lam, m.dim, g.box, g.periodic, m.g, m.dt, ph.alpha, m.wall_visc,
+                 m.wall_velocity.frames(m), m.nu_art, xs, us, m.conservative, m.lattice.m1, p,
+                 P.nd, P.rho0, cls, m.n0_eos, ph.c0, DELTA, dn)
     return dn
 
 

@@ -19,7 +19,7 @@ from wcmps.neighbors import NeighborList, make_grid
 from wcmps.operators import number_density
 from wcmps.particles import DUMMY, FLUID, WALL
 
-from conftest import CASES
+from conftest import CASES, no_diffusion
 
 L0 = 0.1
 
@@ -53,7 +53,7 @@ def _viscous_acceleration(x, u, eta, rho, kind, grid, nl, re, wall_visc, nu_art)
     xs, us = np.zeros_like(x), np.zeros_like(x)
     stepping.predictor(x, u, pk, rho, eta, kind, nl.start, nl.nbr, re, c.n0, c.lam, dim,
                        grid.box, grid.periodic, np.zeros(3), 1.0, 0.5, wall_visc,
-                       NO_FRAMES, nu_art, xs, us, False, c.m1)
+                       NO_FRAMES, nu_art, xs, us, False, c.m1, *no_diffusion(n))
     return us - u, c
 
 
@@ -216,7 +216,7 @@ def test_alpha_split_gives_the_whole_pressure_gradient(dim, alpha, conservative)
     xs, us = np.zeros_like(x), np.zeros_like(x)
     stepping.predictor(x, u, pk, rho, np.zeros(n), kind, nl.start, nl.nbr, re, c.n0, c.lam,
                        dim, grid.box, grid.periodic, np.zeros(3), dt, alpha, 2.0,
-                       NO_FRAMES, 0.0, xs, us, conservative, c.m1)
+                       NO_FRAMES, 0.0, xs, us, conservative, c.m1, *no_diffusion(n))
     # n and the EOS at x* as the step computes them; then p^{k+1} is set to the same linear
     # field at x* (the EOS pressure of a lattice is not linear)
     p_new = np.zeros(n)

@@ -9,6 +9,7 @@ from wcmps import stepping
 from wcmps.boundaries.wall_velocity import NO_FRAMES
 from wcmps.kernel import lattice_constants, weight_np
 from wcmps.neighbors import NeighborList, make_grid
+from conftest import no_diffusion
 
 L0 = 0.1
 
@@ -35,7 +36,7 @@ def _acceleration(x, p, nd, rho, re, conservative, dt=1e-3, skin=0.0):
     stepping.pressure_keys(p, nd, c.n0, conservative, pk)
     stepping.predictor(x, np.zeros_like(x), pk, rho, np.zeros(n), np.zeros(n, np.uint8), nl.start,
                        nl.nbr, re, c.n0, c.lam, dim, grid.box, grid.periodic, np.zeros(3), dt,
-                       0.0, 0.0, NO_FRAMES, 0.0, xs, us, conservative, c.m1)
+                       0.0, 0.0, NO_FRAMES, 0.0, xs, us, conservative, c.m1, *no_diffusion(n))
     return us / dt, c
 
 
@@ -141,7 +142,7 @@ def test_pressure_energy_is_the_potential_of_the_conservative_pressure():
 def _still_water_energy(options):
     """Kinetic + gravity + pressure energy (``Model.mechanical_energy``) every 10 steps of a
     tank of water released from its lattice, without artificial viscosity or collisions."""
-    from conftest import CASES
+    from conftest import no_diffusion, CASES
     from wcmps.case.loader import load_case
     from wcmps.model import Model
 

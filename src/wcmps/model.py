@@ -23,7 +23,7 @@ from .particles import DUMMY, FLUID, SEDIMENT, WALL, WATER, Particles
 from .physics.diffusion import DELTA, classes, column_weight
 from .physics.effective_pressure import make_effective_pressure
 from .physics.eos import pressure_energy, tait_number_density
-from .physics.multiphase import material_state, material_state_extrapolated
+from .physics.multiphase import material_state
 from .physics.rheology import MuI, make_rheology
 from .physics.shifting import apply_shifts, shifts
 from .physics.turbulence import SPS
@@ -155,12 +155,9 @@ class Model:
         self.enhanced = case.physics.scheme == "enhanced"
         # the sweeps' copies with the extrapolated wall's factor, or without it
         ext = self.wall_velocity.extrapolated
-        self._material_state = material_state_extrapolated if ext else material_state
-        if self.enhanced:
-            self._predictor = (stepping.predictor_diffusive_extrapolated if ext
-                               else stepping.predictor_diffusive)
-        else:
-            self._predictor = stepping.predictor_extrapolated if ext else stepping.predictor
+        self._material_state = material_state.variant(ext)
+        self._predictor = stepping.predictor.variant(
+            (stepping.DIFFUSIVE if self.enhanced else 0) | (stepping.EXTRAPOLATED if ext else 0))
         self.beta_eos = 0.0 if self.enhanced else case.physics.beta
         self._scratch()
         if x_built is None:
@@ -426,17 +423,13 @@ class Model:
         cons, m1 = self.conservative, self.lattice.m1
         if self.enhanced:  # with the offset's diffusive term from x^k, p^k (diffusion.py)
             classes(P.kind, P.phase, P.nd, P.noff, ph.beta * self.n0, self.cls)
-            self._predictor(
-                x, u, self.pk, P.rho, P.eta, P.kind, start, nbr, self.re, self.n0,
-                self.lattice.lam, self.dim, g.box, g.periodic, self.g, dt, ph.alpha,
-                self.wall_visc, self.wall_velocity.frames(self), self.nu_art, self.xs,
-                self.us, cons, m1, p, P.nd, P.rho0, self.cls, self.n0_eos, ph.c0, DELTA, self.dn)
+        self._predictor(x, u, self.pk, P.rho, P.eta, P.kind, start, nbr, self.re, self.n0,
+                        self.lattice.lam, self.dim, g.box, g.periodic, self.g, dt, ph.alpha,
+                        self.wall_visc, self.wall_velocity.frames(self), self.nu_art, self.xs,
+                        self.us, cons, m1, p, P.nd, P.rho0, self.cls, self.n0_eos, ph.c0, DELTA,
+                        self.dn)
+        if self.enhanced:
             P.noff[:] += self.dn
-        else:
-            self._predictor(x, u, self.pk, P.rho, P.eta, P.kind, start, nbr, self.re, self.n0,
-                            self.lattice.lam, self.dim, g.box, g.periodic, self.g, dt, ph.alpha,
-                            self.wall_visc, self.wall_velocity.frames(self), self.nu_art,
-                            self.xs, self.us, cons, m1)
         if self.open:
             self.open.predict(x, u, self.xs, dt)
         clock("predictor")

@@ -188,74 +188,36 @@ def _predictor_rows(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam, dim, box,
             xs[i, 2] = x[i, 2] + dt * us[i, 2]
 
 
-DIFFUSIVE, EXTRAPOLATED = 1, 2  # the terms of a predictor copy
+DIFFUSIVE, EXTRAPOLATED = 1, 2  # the terms of a predictor copy, or-ed
 
 
-def _predictor(D, WRAP):
+def _predictor(D, WRAP, TERMS):
     @njit(**FAST)
     def predictor(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam, dim, box, periodic, g, dt,
-                  alpha, wall_visc, frame, nu_art, xs, us, conservative, m1):
+                  alpha, wall_visc, frame, nu_art, xs, us, conservative, m1, p, nd, rho0, cls,
+                  n0_eos, c0, delta, dn):
         """u* = u + Δt [g + viscous − (1−α)∇p/ρ],  x* = x + Δt u*  (§6 step 3, §4.3).
 
         Wall and dummy neighbours add η_ij = wall_visc · η_i (2 for no slip, 0 for free
-        slip); ``predictor_extrapolated`` multiplies it by β_ij of ``frame``
-        (boundaries/wall_velocity.py; wall_visc 1), this one does not read ``frame``.
+        slip); ``predictor.variant(EXTRAPOLATED)`` multiplies it by β_ij of ``frame``
+        (boundaries/wall_velocity.py; wall_visc 1), the others do not read ``frame``.
         The artificial viscosity ρ_i ν_art acts between fluid particles only, so that it damps
         particle noise without adding wall friction. ``pk`` holds ``pressure_keys`` of p, or
         of P (module docstring) for the conservative force (``conservative``): the one array
         gathered for the pressure, its minimum taken over the keys.
+
+        ``predictor.variant(DIFFUSIVE)`` (or-ed with EXTRAPOLATED) also computes, in the same
+        sweep, the enhanced scheme's diffusive term of the number-density offset from x^k,
+        p^k (physics/diffusion.py): dn_i = Δt D_i, 0 where ``cls`` (``diffusion.classes``)
+        is 0. The copies without it do not read p, nd, rho0, cls, n0_eos, c0, delta or dn.
         """
         _predictor_rows(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam, D, box, periodic,
                         WRAP, g, dt, alpha, wall_visc, frame, nu_art, xs, us, conservative, m1,
-                        0, (rho, rho, rho, kind), rho, (n0, 0.0, 0.0))
+                        TERMS, (p, nd, rho0, cls), dn, (n0_eos, c0, delta))
     return predictor
 
 
-def _predictor_extrapolated(D, WRAP):
-    @njit(**FAST)
-    def predictor_extrapolated(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam, dim, box,
-                               periodic, g, dt, alpha, wall_visc, frame, nu_art, xs, us,
-                               conservative, m1):
-        """``predictor`` with the wall pairs' β_ij of ``frame`` (the extrapolated wall)."""
-        _predictor_rows(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam, D, box, periodic,
-                        WRAP, g, dt, alpha, wall_visc, frame, nu_art, xs, us, conservative, m1,
-                        EXTRAPOLATED, (rho, rho, rho, kind), rho, (n0, 0.0, 0.0))
-    return predictor_extrapolated
-
-
-predictor = by_geometry(_predictor)
-predictor_extrapolated = by_geometry(_predictor_extrapolated)
-
-
-def _predictor_diffusive(D, WRAP):
-    @njit(**FAST)
-    def predictor_diffusive(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam, dim, box,
-                            periodic, g, dt, alpha, wall_visc, frame, nu_art, xs, us,
-                            conservative, m1, p, nd, rho0, cls, n0_eos, c0, delta, dn):
-        """The predictor and, in the same sweep, the enhanced scheme's diffusive term of the
-        number-density offset from x^k, p^k (physics/diffusion.py): dn_i = Δt D_i, 0 where
-        ``cls`` (``diffusion.classes``) is 0."""
-        _predictor_rows(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam, D, box, periodic,
-                        WRAP, g, dt, alpha, wall_visc, frame, nu_art, xs, us, conservative, m1,
-                        DIFFUSIVE, (p, nd, rho0, cls), dn, (n0_eos, c0, delta))
-    return predictor_diffusive
-
-
-def _predictor_diffusive_extrapolated(D, WRAP):
-    @njit(**FAST)
-    def predictor_diffusive_extrapolated(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam,
-                                         dim, box, periodic, g, dt, alpha, wall_visc, frame,
-                                         nu_art, xs, us, conservative, m1, p, nd, rho0, cls,
-                                         n0_eos, c0, delta, dn):
-        """``predictor_diffusive`` with the extrapolated wall."""
-        _predictor_rows(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam, D, box, periodic,
-                        WRAP, g, dt, alpha, wall_visc, frame, nu_art, xs, us, conservative, m1,
-                        DIFFUSIVE | EXTRAPOLATED, (p, nd, rho0, cls), dn, (n0_eos, c0, delta))
-    return predictor_diffusive_extrapolated
-
-
-predictor_diffusive = by_geometry(_predictor_diffusive)
-predictor_diffusive_extrapolated = by_geometry(_predictor_diffusive_extrapolated)
+predictor = by_geometry(_predictor, (0, EXTRAPOLATED, DIFFUSIVE, DIFFUSIVE | EXTRAPOLATED))
 
 
 @njit(inline="always", cache=True)

@@ -50,7 +50,7 @@ DELTA = 0.1
 def classes(kind, phase, nd, noff, surface, cls):
     """Each particle's class for the diffusive term: its phase + 1 where the term acts
     (fluid with Σ W = n − o at least ``surface`` = β n0), 0 elsewhere; the sweep
-    (``stepping.predictor_diffusive``) pairs a particle with the neighbours of its class."""
+    (``stepping.predictor.variant(DIFFUSIVE)``) pairs a particle with the neighbours of its class."""
     for i in prange(kind.shape[0]):
         inner = kind[i] == FLUID and nd[i] - noff[i] >= surface
         cls[i] = phase[i] + 1 if inner else 0

@@ -64,7 +64,7 @@ def _material_rows(rows, x, u, p, kind, phase, start, nbr, re, n0, dim, box, per
             rho[i] = blended_density(conc[i], rho_sat, rho_w)
 
 
-def _material_state(D, WRAP):
+def _material_state(D, WRAP, EXTRAPOLATED):
     @njit(parallel=True, fastmath=True, cache=True)
     def material_state(rows, x, u, p, kind, phase, start, nbr, re, n0, dim, box, periodic,
                        mirror, frame, deviatoric, rho_sat, rho_w, e_mag, conc, p_smooth, rho):
@@ -79,27 +79,12 @@ def _material_state(D, WRAP):
         all rows skipping the others, shares the work evenly between threads, since a spatial
         sort puts the bed in one block of rows. Compiled with the dimension and periodicity
         constant, like the sweeps of ``stepping``. Wall neighbours enter the velocity gradient
-        with their own velocity or the mirror; ``material_state_extrapolated`` scales their
-        differences by β_ij of ``frame`` (the extrapolated wall), this one does not read it."""
+        with their own velocity or the mirror; ``material_state.variant(True)`` scales their
+        differences by β_ij of ``frame`` (the extrapolated wall), the other does not read it."""
         _material_rows(rows, x, u, p, kind, phase, start, nbr, re, n0, D, box, periodic, WRAP,
-                       mirror, frame, False, deviatoric, rho_sat, rho_w, e_mag, conc, p_smooth,
-                       rho)
+                       mirror, frame, EXTRAPOLATED, deviatoric, rho_sat, rho_w, e_mag, conc,
+                       p_smooth, rho)
     return material_state
 
 
-material_state = by_geometry(_material_state)
-
-
-def _material_state_extrapolated(D, WRAP):
-    @njit(parallel=True, fastmath=True, cache=True)
-    def material_state_extrapolated(rows, x, u, p, kind, phase, start, nbr, re, n0, dim, box,
-                                    periodic, mirror, frame, deviatoric, rho_sat, rho_w, e_mag,
-                                    conc, p_smooth, rho):
-        """``material_state`` with the wall pairs' β_ij of ``frame`` (the extrapolated wall)."""
-        _material_rows(rows, x, u, p, kind, phase, start, nbr, re, n0, D, box, periodic, WRAP,
-                       mirror, frame, True, deviatoric, rho_sat, rho_w, e_mag, conc, p_smooth,
-                       rho)
-    return material_state_extrapolated
-
-
-material_state_extrapolated = by_geometry(_material_state_extrapolated)
+material_state = by_geometry(_material_state, (False, True))
