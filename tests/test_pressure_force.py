@@ -142,7 +142,7 @@ def test_pressure_energy_is_the_potential_of_the_conservative_pressure():
 def _still_water_energy(options):
     """Kinetic + gravity + pressure energy (``Model.mechanical_energy``) every 10 steps of a
     tank of water released from its lattice, without artificial viscosity or collisions."""
-    from conftest import no_diffusion, CASES
+    from conftest import CASES
     from wcmps.case.loader import load_case
     from wcmps.model import Model
 
