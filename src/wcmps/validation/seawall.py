@@ -13,9 +13,9 @@ with ``wcmps run`` and continued with ``wcmps restart`` across sessions
 * the scour hole (analysis/scour.py) grows fast at first and then more slowly: d_s at
   40, 80 and 120 s (a third, two thirds and the end of a shorter run; with the hole's depth
   below the bed around it, and the mean and standard deviation of d_s over the 10 s before
-  each mark, reported), and the mean rate
-  over the first third above that over the rest; the hole stays off the tank floor and its
-  ridge inside the sand box.
+  each mark, reported), and the mean rate over the first third above that over the rest,
+  from those means (one snapshot's d_s scatters by about 5 %); the hole stays off the tank
+  floor and its ridge inside the sand box.
 
 Reported: the sediment flux over the downstream two thirds of the sand box carried by the
 suspended particles (C < 0.5) and by the bed, and their sinking (analysis/transport.py).
@@ -83,12 +83,15 @@ def evaluate_folder(out: Path) -> dict:
     # hole's floor is a few particles that the jet stirs): the mean over the span before each
     # mark is what a comparison of two runs should read
     span = max(min(10.0, end / 12), EVERY)
-    near = {f"{tm:g}": ds[_nearest(t, tm - span):_nearest(t, tm) + 1] for tm in marks}
-    mean_before = {k: float(d.mean()) for k, d in near.items()}
-    scatter_before = {k: float(d.std()) for k, d in near.items()}
-    d1, d3 = at[f"{marks[0]:g}"], at[f"{marks[2]:g}"]
-    early = d1 / marks[0]
-    late = (d3 - d1) / (marks[2] - marks[0])
+    near = {f"{tm:g}": slice(_nearest(t, tm - span), _nearest(t, tm) + 1) for tm in marks}
+    mean_before = {k: float(ds[s].mean()) for k, s in near.items()}
+    scatter_before = {k: float(ds[s].std()) for k, s in near.items()}
+    # the rates from those means, at their spans' mean times (d_s = 0 at t = 0): one
+    # snapshot's d_s can put the hole shallower at 120 s than at 40 s when it is not
+    (d1, t1), (d3, t3) = ((mean_before[k], float(t[near[k]].mean()))
+                          for k in (f"{marks[0]:g}", f"{marks[2]:g}"))
+    early = d1 / t1
+    late = (d3 - d1) / (t3 - t1)
 
     # profiles at the start and the marks, on one figure
     prows, series = run_profiles(out, case, [0.0, *marks])
@@ -122,8 +125,9 @@ def evaluate_folder(out: Path) -> dict:
         "accounting_rows_broken": metric(float(broken), 0.0),
         "discharge_out_vs_in": metric(abs(q_out - q_in) / q_in if q_in > 0 else math.inf, 0.05),
         "particles_lost": metric(float(lost), 0.0),
-        # the mean rate over the first third / over the rest; a hole that has stopped
-        # deepening or fills in again (late ≤ 0) does not pass: the paper's goes on
+        # the mean rate over the first third / over the rest (from the means before the
+        # marks); a hole that has stopped deepening or fills in again (late ≤ 0) does not
+        # pass: the paper's goes on
         "scour_grows_then_slows": metric(early / late if late > 0 else -math.inf, 1.0,
                                          upper=False),
         "hole_off_the_floor_m": metric(float(np.nanmin([r["bed_min"] for r in rows])) - floor,
