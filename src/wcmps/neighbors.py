@@ -164,6 +164,21 @@ def _strip(cx, reach, nc, periodic):
     return lo, hi, 0, -1
 
 
+@njit(inline="always", cache=True)
+def _keep(buf, base, count, last, j, ok):
+    """Stores j in the row's next slot (its last once the row is full) and counts it if
+    ``ok``: no branch on the test, which goes either way at random once particles mix."""
+    buf[base + min(count, last)] = j
+    return count + (1 if ok else 0)
+
+
+@njit(inline="always", cache=True)
+def _row_count(count, cap):
+    """A row of exactly ``cap`` entries is reported as not fitting: its last slot took the
+    stores of the candidates after it."""
+    return count + 1 if count == cap else count
+
+
 def _pairs_copy(D, WRAP):
     @njit(parallel=True, cache=True)
     def _pairs(x, kind, coords, order, start, nc, reach, box, periodic, dim, rc2, cap, nbr):
@@ -206,9 +221,8 @@ def _pairs_copy(D, WRAP):
                             # boundary particles list fluid neighbours only
                             ok = ((rx * rx + ry * ry + rz * rz < rc2) & (j != i)
                                   & ((not bnd) | (kind[j] == FLUID)))
-                            nbr[base + min(cnt, last)] = j
-                            cnt += 1 if ok else 0
-            counts[i] = cnt + 1 if cnt == cap else cnt
+                            cnt = _keep(nbr, base, cnt, last, j, ok)
+            counts[i] = _row_count(cnt, cap)
         return counts
     return _pairs
 
@@ -267,9 +281,8 @@ def _close_pairs_copy(D, WRAP):
                 j = nbr[k]
                 rx, ry, rz = pair_vector(x, i, j, D, box, periodic, WRAP)
                 ok = (rx * rx + ry * ry + rz * rz < rc2) & (kind[j] == FLUID)
-                out[base + min(c, last)] = j
-                c += 1 if ok else 0
-            counts[i] = c + 1 if c == cap else c
+                c = _keep(out, base, c, last, j, ok)
+            counts[i] = _row_count(c, cap)
         return counts
     return _close_pairs
 
