@@ -52,6 +52,11 @@ def hole(xb: np.ndarray, zb: np.ndarray, z0: float, reach: tuple[float, float],
             "local_depth": max(0.0, around - float(zs[k]))}
 
 
+def nearest(t: np.ndarray, tm: float) -> int:
+    """The sample of ``t`` nearest ``tm`` (snapshots fall a step after their nominal times)."""
+    return int(np.argmin(np.abs(t - tm)))
+
+
 def scour_series(out: Path, case, reach: tuple[float, float],
                  every: float = 0.5) -> tuple[float, list[dict]]:
     """The initial bed level z0 and the hole (``hole``) in each snapshot of the run
@@ -67,7 +72,7 @@ def scour_series(out: Path, case, reach: tuple[float, float],
     times = np.array([t for t, _ in snaps])
     picked: list[int] = []
     for target in np.arange(0.0, times.max() + 0.5 * every, every) if len(snaps) else []:
-        k = int(np.argmin(np.abs(times - target)))
+        k = nearest(times, target)
         if abs(times[k] - target) <= 0.5 * every and k not in picked:
             picked.append(k)
     for k in picked:

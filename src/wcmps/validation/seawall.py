@@ -32,7 +32,7 @@ import numpy as np
 from ..analysis.metrics import metric
 from ..analysis.plots import overlay, write_snapshots
 from ..analysis.profiles import run_profiles, write_profiles_csv
-from ..analysis.scour import plot_scour, scour_series, write_scour_csv
+from ..analysis.scour import nearest, plot_scour, scour_series, write_scour_csv
 from ..analysis.transport import transport
 
 SNAPSHOT_AT = 5.0            # the paper's figure 10
@@ -43,11 +43,6 @@ def _sand_box(case) -> tuple[float, float, float]:
     """(x0, x1, floor) of the sand: the fill of phase sediment."""
     f = next(f for f in case.fluid if f.phase == "sediment")
     return f.min[0], f.max[0], f.min[-1]
-
-
-def _nearest(t: np.ndarray, tm: float) -> int:
-    """The sample nearest ``tm`` (snapshots fall a step after their nominal times)."""
-    return int(np.argmin(np.abs(t - tm)))
 
 
 def _probes(out: Path) -> dict[str, np.ndarray]:
@@ -83,7 +78,7 @@ def evaluate_folder(out: Path) -> dict:
     # hole's floor is a few particles that the jet stirs): the mean over the span before each
     # mark is what a comparison of two runs should read
     span = max(min(10.0, end / 12), EVERY)
-    near = {f"{tm:g}": slice(_nearest(t, tm - span), _nearest(t, tm) + 1) for tm in marks}
+    near = {f"{tm:g}": slice(nearest(t, tm - span), nearest(t, tm) + 1) for tm in marks}
     mean_before = {k: float(ds[s].mean()) for k, s in near.items()}
     scatter_before = {k: float(ds[s].std()) for k, s in near.items()}
     # the rates from those means, at their spans' mean times (d_s = 0 at t = 0): one
@@ -113,7 +108,7 @@ def evaluate_folder(out: Path) -> dict:
         broken += int(np.count_nonzero(p[0] + e - lf - r != p))
     window = min(20.0, end / 6)
     tp = pr["time"]
-    k0 = _nearest(tp, tp[-1] - window)
+    k0 = nearest(tp, tp[-1] - window)
     dt = tp[-1] - tp[k0]
     vol = l0 ** dim  # a particle's volume: per metre of width, l0² in 2D
     q_in = (pr["entered_water"][-1] - pr["entered_water"][k0]) * vol / dt
