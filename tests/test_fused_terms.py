@@ -24,6 +24,11 @@ from conftest import CASES, no_diffusion
 L0 = 0.1
 
 
+def fluid_rows(kind):
+    """The rows the sweeps integrate when nothing is held still (``Model.moving_rows``)."""
+    return np.flatnonzero(kind == FLUID).astype(np.int32)
+
+
 def _rows(nx, ys):
     """A square lattice, nx columns (x = (i + ½) l0) by the row heights ys."""
     X, Y = np.meshgrid((np.arange(nx) + 0.5) * L0, np.asarray(ys, float), indexing="ij")
@@ -50,8 +55,8 @@ def _viscous_acceleration(x, u, eta, rho, kind, grid, nl, re, wall_visc, nu_art)
     c = lattice_constants(L0, re, dim)
     pk = np.zeros(n, np.int64)
     stepping.pressure_keys(np.zeros(n), np.full(n, c.n0), c.n0, False, pk)
-    xs, us = np.zeros_like(x), np.zeros_like(x)
-    stepping.predictor(x, u, pk, rho, eta, kind, nl.start, nl.nbr, re, c.n0, c.lam, dim,
+    xs, us = x.copy(), u.copy()
+    stepping.predictor(fluid_rows(kind), x, u, pk, rho, eta, kind, nl.start, nl.nbr, re, c.n0, c.lam, dim,
                        grid.box, grid.periodic, np.zeros(3), 1.0, 0.5, wall_visc,
                        NO_FRAMES, nu_art, xs, us, False, c.m1, *no_diffusion(n))
     return us - u, c
@@ -213,8 +218,8 @@ def test_alpha_split_gives_the_whole_pressure_gradient(dim, alpha, conservative)
     pk = np.zeros(n, np.int64)
     stepping.pressure_keys(p, nd, c.n0, conservative, pk)
     u = np.zeros_like(x)
-    xs, us = np.zeros_like(x), np.zeros_like(x)
-    stepping.predictor(x, u, pk, rho, np.zeros(n), kind, nl.start, nl.nbr, re, c.n0, c.lam,
+    xs, us = x.copy(), u.copy()
+    stepping.predictor(fluid_rows(kind), x, u, pk, rho, np.zeros(n), kind, nl.start, nl.nbr, re, c.n0, c.lam,
                        dim, grid.box, grid.periodic, np.zeros(3), dt, alpha, 2.0,
                        NO_FRAMES, 0.0, xs, us, conservative, c.m1, *no_diffusion(n))
     # n and the EOS at x* as the step computes them; then p^{k+1} is set to the same linear
@@ -226,7 +231,7 @@ def test_alpha_split_gives_the_whole_pressure_gradient(dim, alpha, conservative)
     p_new = 5.0e4 + xs @ grad
     stepping.pressure_keys(p_new, nd, c.n0, conservative, pk)
     x_new = x.copy()
-    stepping.corrector(x_new, xs, us, u, pk, rho, kind, nl.start, nl.nbr, re, c.n0, dim,
+    stepping.corrector(fluid_rows(kind), x_new, xs, us, u, pk, rho, nl.start, nl.nbr, re, c.n0, dim,
                        grid.box, grid.periodic, dt, alpha, conservative, c.m1)
     reach = int(np.ceil(re / L0)) - 1  # the farthest neighbour's offset along an axis
     centre = np.all((x > 4 * reach * L0) & (x < (k - 4 * reach) * L0), axis=1)
@@ -325,8 +330,8 @@ def test_collisions_reflect_approaching_pairs_with_restitution(restitution):
     grid, nl = _list(x, kind, [0.0, 0.0], [box, box], [True, True], 4 * L0, skin=0.3 * L0,
                      close=dist)
     x1, u1, du = x.copy(), u.copy(), np.zeros_like(x)
-    stepping.collisions(x1, u1, rho, nl.close_start, nl.close_nbr, 2, grid.box, grid.periodic,
-                        dist, restitution, du)
+    stepping.collisions(fluid_rows(kind), x1, u1, rho, nl.close_start, nl.close_nbr, 2, grid.box,
+                        grid.periodic, dist, restitution, du)
     stepping.apply_velocity_change(x1, u1, du, dt)
     for i, j, approach, d in pairs:
         if not approach:
@@ -367,8 +372,8 @@ def test_collisions_conserve_momentum_in_a_crowd():
     grid, nl = _list(x, kind, [0.0, 0.0], [box, box], [True, True], 4 * L0, skin=0.3 * L0,
                      close=dist)
     x1, u1, du = x.copy(), u.copy(), np.zeros_like(x)
-    stepping.collisions(x1, u1, rho, nl.close_start, nl.close_nbr, 2, grid.box, grid.periodic,
-                        dist, 0.2, du)
+    stepping.collisions(fluid_rows(kind), x1, u1, rho, nl.close_start, nl.close_nbr, 2, grid.box,
+                        grid.periodic, dist, 0.2, du)
     stepping.apply_velocity_change(x1, u1, du, 1e-3)
     assert (np.abs(du).sum(1) > 0).sum() > 100  # a crowd: most particles collide
     before, after = (rho[:, None] * u).sum(0), (rho[:, None] * u1).sum(0)

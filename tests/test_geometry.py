@@ -62,14 +62,33 @@ def test_guard_reflects_crossing_particles():
     g = WallGuard(case.walls, 2, 4 * 0.05)
     x = np.array([[0.2, -0.01], [0.45, 0.1], [0.8, 0.49], [0.8, 0.7]])
     u = np.array([[0.0, -1.0], [1.0, 0.0], [0.0, 1.0], [0.0, 1.0]])
-    kind = np.zeros(4, np.uint8)
-    hits = g.apply(x, u, kind)
+    hits = g.apply(x, u, np.arange(4))
     assert hits == 3
     np.testing.assert_allclose(x[0], [0.2, 0.01]) and np.testing.assert_allclose(u[0], [0, 1])
     np.testing.assert_allclose(x[1], [0.35, 0.1]) and np.testing.assert_allclose(u[1], [-1, 0])
     # right side of a left-to-right polyline is below it: a particle below was inside the solid
     np.testing.assert_allclose(x[2], [0.8, 0.51]) and np.testing.assert_allclose(u[2], [0, 1])
     np.testing.assert_allclose(x[3], [0.8, 0.7])
+
+
+def test_the_guard_watches_every_particle_that_can_reach_a_wall():
+    """The guard runs on the moving rows with a wall or dummy particle in their list
+    (``walls.near_walls``): every fluid particle nearer to a wall particle than the list's
+    reach is one of them, and the others are not."""
+    from wcmps.case.loader import load_case
+    from conftest import CASES
+    m = Model(load_case(CASES / "koshizuka_oka.toml", overrides=["particles.l0=0.0146"]))
+    for _ in range(50):
+        m.step()
+    P, xb = m.particles, m.nlist.x_built  # the rows and positions of the last build
+    fluid = np.flatnonzero(P.kind == FLUID)
+    solid = xb[P.kind != FLUID]
+    d = np.sqrt(((xb[fluid, None, :] - solid[None, :, :]) ** 2).sum(-1)).min(1)
+    listed = d < m.nlist.re + m.nlist.skin
+    near = set(m.guard_rows.tolist())
+    assert 0 < len(near) < len(fluid)
+    assert {int(i) for i in fluid[listed]} == near
+    assert d[np.isin(fluid, m.guard_rows)].max() < m.re + m.nlist.skin
 
 
 @pytest.mark.parametrize("option", ["physics.wall_pressure=eos_copy", "physics.wall_velocity=free_slip"])

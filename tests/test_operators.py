@@ -89,7 +89,8 @@ def test_collision_conserves_momentum_and_applies_restitution(rho_b):
     nl = NeighborList(grid, 0.2, 0.0)
     nl.build(x, kind)
     du = np.zeros_like(x)
-    collisions(x, u, rho, nl.start, nl.nbr, 2, grid.box, grid.periodic, 0.08, 0.2, du)
+    collisions(np.arange(3), x, u, rho, nl.start, nl.nbr, 2, grid.box, grid.periodic, 0.08, 0.2,
+               du)
     v = u + du
     # momentum kept (masses ∝ ρ)
     np.testing.assert_allclose((rho[:, None] * v).sum(0), (rho[:, None] * u).sum(0), atol=1e-9)
@@ -100,5 +101,6 @@ def test_collision_conserves_momentum_and_applies_restitution(rho_b):
     assert du[0, 0] / du[1, 0] == pytest.approx(-rho_b / 1000.0)
     # receding pairs are left alone
     du[:] = 0
-    collisions(x, -u, rho, nl.start, nl.nbr, 2, grid.box, grid.periodic, 0.08, 0.2, du)
+    collisions(np.arange(3), x, -u, rho, nl.start, nl.nbr, 2, grid.box, grid.periodic, 0.08, 0.2,
+               du)
     assert np.all(du == 0)

@@ -31,10 +31,10 @@ def _acceleration(x, p, nd, rho, re, conservative, dt=1e-3, skin=0.0):
     grid = make_grid([-L0] * dim, [k + L0] * dim, [False] * dim, re + skin)
     nl = NeighborList(grid, re, skin)
     nl.build(x, np.zeros(n, np.uint8))
-    xs, us = np.zeros_like(x), np.zeros_like(x)
+    xs, us = x.copy(), np.zeros_like(x)
     pk = np.zeros(n, np.int64)
     stepping.pressure_keys(p, nd, c.n0, conservative, pk)
-    stepping.predictor(x, np.zeros_like(x), pk, rho, np.zeros(n), np.zeros(n, np.uint8), nl.start,
+    stepping.predictor(np.arange(n), x, np.zeros_like(x), pk, rho, np.zeros(n), np.zeros(n, np.uint8), nl.start,
                        nl.nbr, re, c.n0, c.lam, dim, grid.box, grid.periodic, np.zeros(3), dt,
                        0.0, 0.0, NO_FRAMES, 0.0, xs, us, conservative, c.m1, *no_diffusion(n))
     return us / dt, c

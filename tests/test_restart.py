@@ -27,6 +27,11 @@ SMALL = {
     "open_channel.toml": ["particles.l0=0.02", "time.end=0.12"],
     # eos_copy walls, the conservative force, a gravity ramp, a relaxation before t = 0
     "static_bed.toml": ["particles.l0=0.01", "time.relaxation=0.02", "time.end=0.04"],
+    # the still bed (physics/still_bed.py): its marks change after the checkpoint restarted from
+    "erodible_dam_break.toml+still": ["particles.l0=0.01", "time.end=0.03",
+                                      "physics.still_bed_depth=0.025",
+                                      "physics.still_bed_time=0.005",
+                                      "physics.still_bed_speed=0.05"],
     # particle shifting (physics/shifting.py) at its free surface and interface rules
     "erodible_dam_break.toml+shifting": ["particles.l0=0.01", "time.end=0.03",
                                          "physics.shifting='fickian'"],
@@ -42,7 +47,7 @@ def _final(out):
     """The final state by particle id, the step count and the probes."""
     arrays, attrs = load_checkpoint(list_checkpoints(out / "checkpoints")[-1][1])
     order = np.argsort(arrays["id"])
-    state = {k: arrays[k][order] for k in ("x", "u", "p", "nd", "eta", "id", "kind")}
+    state = {k: arrays[k][order] for k in ("x", "u", "p", "nd", "eta", "id", "kind", "still")}
     probes = (out / "probes.csv").read_text() if (out / "probes.csv").exists() else ""
     # the accounting of open boundaries (§14.3) goes on too
     probes += json.dumps(json.loads((out / "summary.json").read_text()).get("accounting"))

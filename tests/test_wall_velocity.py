@@ -42,9 +42,9 @@ def _viscous_acceleration(m):
     """The viscous term of the model's predictor alone (g = 0, equal pressures), Δt = 1;
     the enhanced scheme's copy with p = 0 (no diffusive term)."""
     P, g = m.particles, m.grid
-    xs, us = np.zeros_like(P.x), np.zeros_like(P.x)
+    xs, us = P.x.copy(), P.u.copy()
     pk = np.zeros(P.n, np.int64)
-    args = (P.x, P.u, pk, P.rho, P.eta, P.kind, m.nlist.start, m.nlist.nbr, m.re, m.n0,
+    args = (m.moving_rows, P.x, P.u, pk, P.rho, P.eta, P.kind, m.nlist.start, m.nlist.nbr, m.re, m.n0,
             m.lattice.lam, m.dim, g.box, g.periodic, np.zeros(3), 1.0, 0.5, m.wall_visc,
             m.wall_velocity.frames(m), 0.0, xs, us, False, m.lattice.m1,
             np.zeros(P.n), P.nd, P.rho0, np.zeros(P.n, np.uint8), m.n0_eos, 20.0, DELTA,

@@ -12,7 +12,7 @@ from .boundaries.motion import MovingWalls
 from .boundaries.open_boundaries import OpenBoundaries
 from .boundaries.wall_law import WallLaw
 from .boundaries.wall_velocity import WallVelocity
-from .boundaries.walls import WallGuard, wall_pressure_extrapolate
+from .boundaries.walls import WallGuard, near_walls, wall_pressure_extrapolate
 from .case.geometry import build_particles
 from .case.schema import Case
 from .errors import BlowUp, CaseError
@@ -26,6 +26,7 @@ from .physics.eos import pressure_energy, tait_number_density
 from .physics.multiphase import material_state
 from .physics.rheology import MuI, make_rheology
 from .physics.shifting import apply_shifts, shifts
+from .physics.still_bed import StillBed, moving
 from .physics.turbulence import SPS
 from . import stepping
 
@@ -141,6 +142,14 @@ class Model:
                             or any(s.phase == "sediment" for s in case.inflow))
         self.mu_i = MuI(self.sediment, self.water.density, self.water.viscosity) if has_sediment else None
         self.effective_pressure = make_effective_pressure(case, self.l0) if has_sediment else None
+        self.still_bed = None
+        if ph.still_bed_depth > 0.0:
+            if not has_sediment:
+                raise CaseError(file, "physics.still_bed_depth", "expected: 0 in a case without "
+                                "sediment (a still bed holds grains at rest)")
+            self.still_bed = StillBed(ph.still_bed_depth, ph.still_bed_speed,
+                                      ph.still_bed_time, self.effective_pressure,
+                                      self.sediment.eta_max)
         self.updates_materials = bool(self.rheology.needs_strain_rate or has_sediment or self.sps)
         self.time = 0.0
         self.steps = 0
@@ -345,27 +354,38 @@ class Model:
             raise CaseError("<checkpoint>", "x_built", f"expected {P.x.shape} positions, got "
                             f"{x_built.shape}")
         self.nlist.build(np.ascontiguousarray(x_built), P.kind)
-        self._after_build()
+        self._after_build(mark=False)  # the still marks are those of the checkpoint
 
-    def _after_build(self) -> None:
+    def _after_build(self, mark: bool = True) -> None:
         """Everything indexed by row, once the list is built: the rows were sorted, and spray
-        removal or open boundaries may have changed their number."""
+        removal or open boundaries may have changed their number; the still bed's marks
+        (``mark``)."""
         P = self.particles
         if self.xs.shape[0] != P.n:
             self._scratch()
         self.force_rebuild = False
         self._update_pressure_scratch()  # pk is scratch: not permuted with the particles
-        self._refresh_fluid_rows()
+        self._refresh_fluid_rows(mark)
         self._refresh_boundary_rows()
         if self.open:
             self.open.refresh_rows(P)
 
-    def _refresh_fluid_rows(self) -> None:
-        """Row lists of the fluid and of the sediment particles (rows change when sorted)."""
+    def _refresh_fluid_rows(self, mark: bool) -> None:
+        """Row lists of the fluid and of the sediment particles (rows change when sorted),
+        of those of them that move: all but the still bed's (physics/still_bed.py), whose
+        marks are set here first when ``mark``, and of the moving ones near a wall."""
         P = self.particles
         fluid = P.kind == FLUID
         self.fluid_rows = np.nonzero(fluid)[0].astype(np.int32)
         self.sediment_rows = np.nonzero(fluid & (P.phase == SEDIMENT))[0].astype(np.int32)
+        self.moving_rows, self.moving_sediment_rows = self.fluid_rows, self.sediment_rows
+        if self.still_bed is not None:
+            # marks once the mean velocities have had their averaging time (they start at 0)
+            if mark and self.time >= self.still_bed.time:
+                self.still_bed.mark(P, self.fluid_rows, self.sediment_rows, self.nlist)
+            self.moving_rows = moving(P.kind, P.still)
+            self.moving_sediment_rows = self.moving_rows[P.phase[self.moving_rows] == SEDIMENT]
+        self.guard_rows = near_walls(self.moving_rows, P.kind, self.nlist.start, self.nlist.nbr)
 
     def _outside_domain(self) -> np.ndarray:
         """Rows outside the domain box along its non-periodic axes."""
@@ -423,11 +443,16 @@ class Model:
         cons, m1 = self.conservative, self.lattice.m1
         if self.enhanced:  # with the offset's diffusive term from x^k, p^k (diffusion.py)
             classes(P.kind, P.phase, P.nd, P.noff, ph.beta * self.n0, self.cls)
-        self._predictor(x, u, self.pk, P.rho, P.eta, P.kind, start, nbr, self.re, self.n0,
-                        self.lattice.lam, self.dim, g.box, g.periodic, self.g, dt, ph.alpha,
-                        self.wall_visc, self.wall_velocity.frames(self), self.nu_art, self.xs,
-                        self.us, cons, m1, p, P.nd, P.rho0, self.cls, self.n0_eos, ph.c0, DELTA,
-                        self.dn)
+        # the rows the predictor does not integrate keep x and u (walls, buffers, still bed)
+        np.copyto(self.xs, x)
+        np.copyto(self.us, u)
+        if self.enhanced:
+            self.dn[:] = 0.0
+        self._predictor(self.moving_rows, x, u, self.pk, P.rho, P.eta, P.kind, start, nbr,
+                        self.re, self.n0, self.lattice.lam, self.dim, g.box, g.periodic, self.g,
+                        dt, ph.alpha, self.wall_visc, self.wall_velocity.frames(self),
+                        self.nu_art, self.xs, self.us, cons, m1, p, P.nd, P.rho0, self.cls,
+                        self.n0_eos, ph.c0, DELTA, self.dn)
         if self.enhanced:
             P.noff[:] += self.dn
         if self.open:
@@ -449,20 +474,20 @@ class Model:
             self.open.state(self)
         self._update_pressure_scratch()
         clock("number density and pressure")
-        stepping.corrector(x, self.xs, self.us, u, self.pk, P.rho, P.kind, start, nbr, self.re,
-                           self.n0, self.dim, g.box, g.periodic, dt, ph.alpha, cons, m1)
+        stepping.corrector(self.moving_rows, x, self.xs, self.us, u, self.pk, P.rho, start, nbr,
+                           self.re, self.n0, self.dim, g.box, g.periodic, dt, ph.alpha, cons, m1)
         cd = self.case.numerics.collision_distance
         if cd > 0.0:
             nl = self.nlist
-            stepping.collisions(x, u, P.rho, nl.close_start, nl.close_nbr, self.dim,
-                                g.box, g.periodic, cd * self.l0,
+            stepping.collisions(self.moving_rows, x, u, P.rho, nl.close_start, nl.close_nbr,
+                                self.dim, g.box, g.periodic, cd * self.l0,
                                 self.case.numerics.collision_restitution, self.us)
             stepping.apply_velocity_change(x, u, self.us, dt)
         if self.shifting:  # the corrector's scratch velocities are free from here on
-            shifts(self.fluid_rows, x, u, P.kind, P.phase, P.nd, P.noff, start, nbr, self.re,
+            shifts(self.moving_rows, x, u, P.kind, P.phase, P.nd, P.noff, start, nbr, self.re,
                    self.n0, ph.beta * self.n0, self.dim, g.box, g.periodic,
                    ph.shifting_coefficient, dt, self.us, self.shift_code)
-            apply_shifts(self.fluid_rows, x, self.us, self.dim)
+            apply_shifts(self.moving_rows, x, self.us, self.dim)
         if self.open:
             self.open.advance(x, self.xs)
         clock("corrector")
@@ -471,7 +496,7 @@ class Model:
             # its rows are the boundary rows, in order: no need to map the ids again
             self.n_const[self.boundary_rows] = self._n_const_vals
             clock("moving walls")
-        guarded = self.guard.apply(x, u, P.kind)
+        guarded = self.guard.apply(x, u, self.guard_rows)
         if g.periodic.any():
             for d in np.nonzero(g.periodic[: self.dim])[0]:
                 np.mod(x[:, d] - g.lo[d], g.box[d], out=x[:, d])
@@ -483,6 +508,8 @@ class Model:
             # C, ρ, |E|, p_s and η for the next step from u^{k+1}, x^{k+1}, p^{k+1}
             # (§6 step 2), before its Δt (§15).
             self.update_materials()
+        if self.still_bed is not None:
+            self.still_bed.follow(P, self.moving_sediment_rows, dt)
         clock("strain rate and viscosity")
         self.dt, self.dt_limit = self.next_dt()
         clock("time step")
@@ -534,7 +561,8 @@ class Model:
         """
         P, g, ph = self.particles, self.grid, self.case.physics
         water_too = for_output or self.rheology.needs_strain_rate or self.sps is not None
-        self._material_state(self.fluid_rows if water_too else self.sediment_rows, P.x, P.u, P.p,
+        self._material_state(self.moving_rows if water_too else self.moving_sediment_rows,
+                             P.x, P.u, P.p,
                              P.kind, P.phase, self.nlist.start, self.nlist.nbr, self.re, self.n0,
                              self.dim, g.box, g.periodic, ph.wall_strain_rate == "mirrored",
                              self.wall_velocity.frames(self), ph.strain_rate == "deviatoric",
@@ -544,7 +572,7 @@ class Model:
         if self.mu_i is not None:
             g_now = abs(self.g[self.dim - 1]) or math.sqrt(float(self.g @ self.g))
             wet = self.effective_pressure.compute(P, self.fluid_rows, self.sediment_rows, g_now)
-            self.mu_i.effective_viscosity(P, wet, self.sediment_rows)
+            self.mu_i.effective_viscosity(P, wet, self.moving_sediment_rows)
         if self.sps is not None:
             self.sps.add(P)
 

@@ -41,6 +41,9 @@ FIELDS: dict[str, tuple[type, bool]] = {
     "inertial": (np.float64, False),  # inertial number I (§9.2)
     "kind": (np.uint8, False),
     "phase": (np.uint8, False),
+    # the still bed (physics/still_bed.py): 1 for a grain held at rest; the mean velocity
+    "still": (np.uint8, False),
+    "u_mean": (np.float64, True),
     "id": (np.int64, False),
 }
 

@@ -126,6 +126,8 @@ def particle_fields(model: Model) -> dict[str, np.ndarray]:
         # effective_pressure: p_s on sediment (§8), the smoothed pressure p̃ on water.
         fields |= {"volume_fraction": P.conc, "effective_pressure": P.p_s,
                    "inertial_number": P.inertial, "density": P.rho}
+    if model.still_bed is not None:
+        fields["still"] = P.still  # 1: held at rest (physics/still_bed.py)
     return fields
 
 

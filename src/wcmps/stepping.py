@@ -117,9 +117,9 @@ def _pressure_force(acc, conservative, pk, i, scale):
 
 
 @njit(inline="always", cache=True)
-def _predictor_rows(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam, dim, box, periodic,
-                    wrap, g, dt, alpha, wall_visc, frame, nu_art, xs, us, conservative, m1,
-                    terms, reads, dn, scalars):
+def _predictor_rows(rows, x, u, pk, rho, eta, kind, start, nbr, re, n0, lam, dim, box,
+                    periodic, wrap, g, dt, alpha, wall_visc, frame, nu_art, xs, us, conservative,
+                    m1, terms, reads, dn, scalars):
     # ``terms``, a constant of each compiled copy as ``dim`` is: with DIFFUSIVE the enhanced
     # scheme's diffusive term (physics/diffusion.py), writing dn; with EXTRAPOLATED the wall
     # pairs' factor β_ij of ``frame`` (boundaries/wall_velocity.py), which the other copies
@@ -131,19 +131,12 @@ def _predictor_rows(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam, dim, box,
     n0_eos, c0, delta = scalars
     diffuse = terms & DIFFUSIVE
     extrapolated = terms & EXTRAPOLATED
-    n = x.shape[0]
     re2 = re * re
     cv = 2.0 * dim / (lam * n0)
     cg = dim / (m1 if conservative else n0)
     cd = delta * 0.5 * re * c0 * cv  # δ (r_e/2) c0 (2D/(λ n0))
-    for i in prange(n):
-        if kind[i] != FLUID:
-            for d in range(dim):
-                xs[i, d] = x[i, d]
-                us[i, d] = u[i, d]
-            if diffuse:
-                dn[i] = 0.0
-            continue
+    for k0 in prange(rows.shape[0]):
+        i = rows[k0]
         vx = vy = vz = 0.0
         sd = 0.0
         if diffuse:
@@ -193,10 +186,12 @@ DIFFUSIVE, EXTRAPOLATED = 1, 2  # the terms of a predictor copy, or-ed
 
 def _predictor(D, WRAP, TERMS):
     @njit(**FAST)
-    def predictor(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam, dim, box, periodic, g, dt,
-                  alpha, wall_visc, frame, nu_art, xs, us, conservative, m1, p, nd, rho0, cls,
-                  n0_eos, c0, delta, dn):
-        """u* = u + Δt [g + viscous − (1−α)∇p/ρ],  x* = x + Δt u*  (§6 step 3, §4.3).
+    def predictor(rows, x, u, pk, rho, eta, kind, start, nbr, re, n0, lam, dim, box, periodic,
+                  g, dt, alpha, wall_visc, frame, nu_art, xs, us, conservative, m1, p, nd, rho0,
+                  cls, n0_eos, c0, delta, dn):
+        """u* = u + Δt [g + viscous − (1−α)∇p/ρ],  x* = x + Δt u*  (§6 step 3, §4.3), for the
+        fluid ``rows`` that move (``Model.moving_rows``); the other rows of xs, us and dn are
+        left as they are (the model copies x, u and zeros into them first).
 
         Wall and dummy neighbours add η_ij = wall_visc · η_i (2 for no slip, 0 for free
         slip); ``predictor.variant(EXTRAPOLATED)`` multiplies it by β_ij of ``frame``
@@ -211,8 +206,8 @@ def _predictor(D, WRAP, TERMS):
         p^k (physics/diffusion.py): dn_i = Δt D_i, 0 where ``cls`` (``diffusion.classes``)
         is 0. The copies without it do not read p, nd, rho0, cls, n0_eos, c0, delta or dn.
         """
-        _predictor_rows(x, u, pk, rho, eta, kind, start, nbr, re, n0, lam, D, box, periodic,
-                        WRAP, g, dt, alpha, wall_visc, frame, nu_art, xs, us, conservative, m1,
+        _predictor_rows(rows, x, u, pk, rho, eta, kind, start, nbr, re, n0, lam, D, box,
+                        periodic, WRAP, g, dt, alpha, wall_visc, frame, nu_art, xs, us, conservative, m1,
                         TERMS, (p, nd, rho0, cls), dn, (n0_eos, c0, delta))
     return predictor
 
@@ -256,14 +251,12 @@ density_and_pressure = by_geometry(_density_and_pressure)
 
 
 @njit(inline="always", cache=True)
-def _corrector_rows(x, xs, us, u, pk, rho, kind, start, nbr, re, n0, dim, box, periodic, wrap,
+def _corrector_rows(rows, x, xs, us, u, pk, rho, start, nbr, re, n0, dim, box, periodic, wrap,
                     dt, alpha, conservative, m1):
-    m = x.shape[0]
     re2 = re * re
     cg = dim / (m1 if conservative else n0)
-    for i in prange(m):
-        if kind[i] != FLUID:
-            continue
+    for k0 in prange(rows.shape[0]):
+        i = rows[k0]
         acc = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, pk[i])
         for k in range(start[i], start[i + 1]):
             j = nbr[k]
@@ -284,10 +277,11 @@ def _corrector_rows(x, xs, us, u, pk, rho, kind, start, nbr, re, n0, dim, box, p
 
 def _corrector(D, WRAP):
     @njit(**FAST)
-    def corrector(x, xs, us, u, pk, rho, kind, start, nbr, re, n0, dim, box, periodic, dt,
+    def corrector(rows, x, xs, us, u, pk, rho, start, nbr, re, n0, dim, box, periodic, dt,
                   alpha, conservative, m1):
-        """u^{k+1} = u* − αΔt ∇p^{k+1}(x*)/ρ;  x^{k+1} = x^k + Δt u^{k+1}  (§6 steps 5–6)."""
-        _corrector_rows(x, xs, us, u, pk, rho, kind, start, nbr, re, n0, D, box, periodic,
+        """u^{k+1} = u* − αΔt ∇p^{k+1}(x*)/ρ;  x^{k+1} = x^k + Δt u^{k+1}  (§6 steps 5–6),
+        for the fluid ``rows`` that move."""
+        _corrector_rows(rows, x, xs, us, u, pk, rho, start, nbr, re, n0, D, box, periodic,
                         WRAP, dt, alpha, conservative, m1)
     return corrector
 
@@ -344,19 +338,20 @@ def time_step(l0, c0, u_max, rho_min, eta_max, dim, cfl, visc_number, dt_max=Non
 
 
 @njit(**FAST)
-def collisions(x, u, rho, start, nbr, dim, box, periodic, dist, restitution, du):
+def collisions(rows, x, u, rho, start, nbr, dim, box, periodic, dist, restitution, du):
     """Collision model: fluid pairs closer than ``dist`` that approach exchange normal
     momentum with restitution e; each particle gathers its own share,
     Δu_i = (1 + e) m_j/(m_i + m_j) (u_n), with masses ρ V0, so the exchange is symmetric and
     momentum is conserved between phases of different density too. ``start``/``nbr`` list
-    fluid–fluid pairs only: the neighbour list's close sub-list (``NeighborList.close``)."""
-    m = x.shape[0]
+    fluid–fluid pairs only: the neighbour list's close sub-list (``NeighborList.close``).
+    Only the ``rows`` that move gather a share; du of the others is 0, so that a still
+    grain (physics/still_bed.py) is a rigid partner."""
     d2c = dist * dist
     e1 = 1.0 + restitution
     f = 0.5 * e1  # equal masses: the same rounding as the one-phase model always had
-    for i in prange(m):
-        for d in range(dim):
-            du[i, d] = 0.0
+    du[:] = 0.0
+    for k0 in prange(rows.shape[0]):
+        i = rows[k0]
         for k in range(start[i], start[i + 1]):
             j = nbr[k]
             rx, ry, rz = pair_vector(x, i, j, dim, box, periodic)

@@ -9,7 +9,7 @@ from ..case.geometry import segments_of
 from ..case.schema import Polyline, Tank, WallBox
 from ..kernel import weight
 from ..neighbors import pair_vector
-from ..particles import FLUID
+from ..particles import DUMMY, FLUID, WALL
 
 
 @njit(inline="always", cache=True)
@@ -72,17 +72,16 @@ def _reflect_axis(x, u, i, d, plane, sign):
 
 
 @njit(parallel=True, cache=True)
-def penetration_guard(x, u, kind, dim, thick, tanks, tank_open, boxes, segs):
-    """Put back fluid particles that crossed a wall surface and reflect their normal velocity.
+def penetration_guard(rows, x, u, dim, thick, tanks, tank_open, boxes, segs):
+    """Put back the fluid particles of ``rows`` that crossed a wall surface and reflect their
+    normal velocity.
 
     tanks, boxes: (m, 2, 3) lower/upper corners; segs: (m, 5) polyline segments.
     Returns the number of particles put back.
     """
-    n = x.shape[0]
-    hits = np.zeros(n, dtype=np.int64)
-    for i in prange(n):
-        if kind[i] != FLUID:
-            continue
+    hits = np.zeros(rows.shape[0], dtype=np.int64)
+    for k0 in prange(rows.shape[0]):
+        i = rows[k0]
         for t in range(tanks.shape[0]):
             inside_band = True
             for d in range(dim):
@@ -93,10 +92,10 @@ def penetration_guard(x, u, kind, dim, thick, tanks, tank_open, boxes, segs):
             for d in range(dim):
                 if x[i, d] < tanks[t, 0, d]:
                     _reflect_axis(x, u, i, d, tanks[t, 0, d], 1.0)
-                    hits[i] += 1
+                    hits[k0] += 1
                 elif x[i, d] > tanks[t, 1, d] and not (tank_open[t] and d == dim - 1):
                     _reflect_axis(x, u, i, d, tanks[t, 1, d], -1.0)
-                    hits[i] += 1
+                    hits[k0] += 1
         for b in range(boxes.shape[0]):
             best = 1e300
             bd = -1
@@ -114,7 +113,7 @@ def penetration_guard(x, u, kind, dim, thick, tanks, tank_open, boxes, segs):
             if bd >= 0:
                 plane = boxes[b, 0, bd] if bs < 0 else boxes[b, 1, bd]
                 _reflect_axis(x, u, i, bd, plane, bs)
-                hits[i] += 1
+                hits[k0] += 1
         if segs.shape[0] > 0:
             best = 1e300
             bk = -1
@@ -138,8 +137,28 @@ def penetration_guard(x, u, kind, dim, thick, tanks, tank_open, boxes, segs):
                 if un > 0.0:
                     u[i, 0] -= 2.0 * un * nx
                     u[i, 1] -= 2.0 * un * ny
-                hits[i] += 1
+                hits[k0] += 1
     return hits.sum()
+
+
+@njit(parallel=True, cache=True)
+def _touching(rows, kind, start, nbr, out):
+    for k in prange(rows.shape[0]):
+        i = rows[k]
+        t = False
+        for kk in range(start[i], start[i + 1]):
+            kj = kind[nbr[kk]]
+            t = t or kj == WALL or kj == DUMMY
+        out[k] = t
+
+
+def near_walls(rows, kind, start, nbr) -> np.ndarray:
+    """The ``rows`` whose neighbour list holds a wall or dummy particle: the only ones that
+    can reach a wall surface before the list's next build (they move less than half its
+    skin, and a surface lies half a spacing before its first layer of particles)."""
+    out = np.zeros(rows.shape[0], np.bool_)
+    _touching(rows, kind, start, nbr, out)
+    return rows[out]
 
 
 class WallGuard:
@@ -181,6 +200,7 @@ class WallGuard:
         else:
             a[rows] = self._start[k] + offset
 
-    def apply(self, x, u, kind) -> int:
-        return int(penetration_guard(x, u, kind, self.dim, self.thickness, self.tanks,
+    def apply(self, x, u, rows) -> int:
+        """The guard on the fluid ``rows`` (``Model.guard_rows``: those near a wall)."""
+        return int(penetration_guard(rows, x, u, self.dim, self.thickness, self.tanks,
                                      self.tank_open, self.boxes, self.segs))

@@ -295,6 +295,20 @@ class Physics(Model):
     p_s_floor: PositiveFloat = Field(
         1.0, description="Floor of p_s (Pa), also its value where C < 0.5 (§8.4)."
     )
+    still_bed_depth: NonNegFloat = Field(
+        0.0, description="[C] The still bed (physics/still_bed.py): sediment more than this "
+        "depth (m) below its column's bed surface, with only sediment and wall neighbours, "
+        "that moves and whose sediment neighbours move slower than still_bed_speed on average "
+        "is held at rest and skipped by the step until one of these no longer holds; 0 = off, "
+        "every grain integrated. Its effect on a result is measured in docs/validation.md (S2)."
+    )
+    still_bed_speed: PositiveFloat = Field(
+        1.0e-3, description="[C] The still bed's speed limit (m/s), on the velocity's mean over "
+        "still_bed_time."
+    )
+    still_bed_time: PositiveFloat = Field(
+        0.5, description="[C] The time (s) of the still bed's exponential mean of the velocity."
+    )
 
     @model_validator(mode="after")
     def _check(self) -> "Physics":
