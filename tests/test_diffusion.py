@@ -27,10 +27,10 @@ def _dn(m, p):
     classes(P.kind, P.phase, P.nd, P.noff, ph.beta * m.n0, cls)
     xs, us = P.x.copy(), P.u.copy()
     assert m._predictor.copies is predictor.copies and m.enhanced
-    m._predictor(m.moving_rows, P.x, P.u, m.pk, P.rho, P.eta, P.kind, m.nlist.start, m.nlist.nbr, m.re, m.n0,
-                 m.lattice.lam, m.dim, g.box, g.periodic, m.g, m.dt, ph.alpha, m.wall_visc,
-                 m.wall_velocity.frames(m), m.nu_art, xs, us, m.conservative, m.lattice.m1, p,
-                 P.nd, P.rho0, cls, m.n0_eos, ph.c0, DELTA, dn)
+    m._predictor(m.moving_rows, P.x, P.u, m.pk, P.rho, P.eta, P.kind, m.nlist.start,
+                 m.nlist.nbr, m.re, m.n0, m.lattice.lam, m.dim, g.box, g.periodic, m.g, m.dt,
+                 ph.alpha, m.wall_visc, m.wall_velocity.frames(m), m.nu_art, xs, us,
+                 m.conservative, m.lattice.m1, p, P.nd, P.rho0, cls, m.n0_eos, ph.c0, DELTA, dn)
     return dn
 
 

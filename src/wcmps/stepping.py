@@ -207,8 +207,8 @@ def _predictor(D, WRAP, TERMS):
         is 0. The copies without it do not read p, nd, rho0, cls, n0_eos, c0, delta or dn.
         """
         _predictor_rows(rows, x, u, pk, rho, eta, kind, start, nbr, re, n0, lam, D, box,
-                        periodic, WRAP, g, dt, alpha, wall_visc, frame, nu_art, xs, us, conservative, m1,
-                        TERMS, (p, nd, rho0, cls), dn, (n0_eos, c0, delta))
+                        periodic, WRAP, g, dt, alpha, wall_visc, frame, nu_art, xs, us,
+                        conservative, m1, TERMS, (p, nd, rho0, cls), dn, (n0_eos, c0, delta))
     return predictor
 
 

@@ -296,11 +296,11 @@ class Physics(Model):
         1.0, description="Floor of p_s (Pa), also its value where C < 0.5 (§8.4)."
     )
     still_bed_depth: NonNegFloat = Field(
-        0.0, description="[C] The still bed (physics/still_bed.py): sediment more than this "
-        "depth (m) below its column's bed surface, with only sediment and wall neighbours, "
-        "that moves and whose sediment neighbours move slower than still_bed_speed on average "
-        "is held at rest and skipped by the step until one of these no longer holds; 0 = off, "
-        "every grain integrated. Its effect on a result is measured in docs/validation.md (S2)."
+        0.0, description="[C] The still bed (physics/still_bed.py): sediment deeper than this "
+        "(m) below its column's top grain, with only sediment and wall neighbours, which with "
+        "its sediment neighbours moves on average slower than still_bed_speed, is held at rest "
+        "and skipped by the step until one of these no longer holds; 0 = off, every grain "
+        "integrated. Its effect on a result is measured in docs/validation.md (S2)."
     )
     still_bed_speed: PositiveFloat = Field(
         1.0e-3, description="[C] The still bed's speed limit (m/s), on the velocity's mean over "

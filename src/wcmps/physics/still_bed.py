@@ -2,9 +2,9 @@
 
 Most of a deep bed does not take part in the flow above it, yet the step integrates every
 grain of it. With ``physics.still_bed_depth = h`` (m; 0, the default, is off), a sediment
-particle is *still* when its centre lies deeper than h below its column's bed surface
-(§8.2's column top, ``effective_pressure._column_tops``), it has no water or open-boundary
-neighbour, and it and its sediment neighbours move on average slower than
+particle is *still* when its centre lies more than h below the centre of its column's top
+grain (§8.2's column top, ``effective_pressure._column_tops``), it has no water or
+open-boundary neighbour, and it and its sediment neighbours move on average slower than
 ``physics.still_bed_speed`` (their velocity's exponential mean over
 ``physics.still_bed_time``, ``Particles.u_mean``: the particles' jitter, mm/s in a bed at
 c0 = 30 m/s, averages out, a creep does not). A still particle has velocity 0, keeps its
@@ -28,12 +28,8 @@ from __future__ import annotations
 import numpy as np
 from numba import get_num_threads, njit, prange
 
+from ..particles import DUMMY, FLUID, SEDIMENT, WALL
 from .effective_pressure import _column_tops
-
-FLUID = 0
-WALL = 1
-DUMMY = 2
-SEDIMENT = 1
 
 
 @njit(inline="always", cache=True)
