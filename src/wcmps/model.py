@@ -26,7 +26,7 @@ from .physics.eos import pressure_energy, tait_number_density
 from .physics.multiphase import material_state
 from .physics.rheology import MuI, make_rheology
 from .physics.shifting import apply_shifts, shifts
-from .physics.still_bed import StillBed, moving
+from .physics.still_bed import StillBed
 from .physics.turbulence import SPS
 from . import stepping
 
@@ -383,7 +383,7 @@ class Model:
             # marks once the mean velocities have had their averaging time (they start at 0)
             if mark and self.time >= self.still_bed.time:
                 self.still_bed.mark(P, self.fluid_rows, self.sediment_rows, self.nlist)
-            self.moving_rows = moving(P.kind, P.still)
+            self.moving_rows = self.fluid_rows[P.still[self.fluid_rows] == 0]
             self.moving_sediment_rows = self.moving_rows[P.phase[self.moving_rows] == SEDIMENT]
         self.guard_rows = near_walls(self.moving_rows, P.kind, self.nlist.start, self.nlist.nbr)
 

@@ -25,7 +25,6 @@ S2 scour depth with and without it in docs/validation.md.
 
 from __future__ import annotations
 
-import numpy as np
 from numba import get_num_threads, njit, prange
 
 from ..particles import DUMMY, FLUID, SEDIMENT, WALL
@@ -100,13 +99,11 @@ class StillBed:
         vert = P.dim - 1
         ep = self.columns
         col = ep.columns(P.x)
+        # the tops from today's particles, not those update_materials found a step ago: a
+        # restart rebuilds without them, and the marks must come out the same
         bed_z, _ = _column_tops(fluid_rows, P.x, P.phase, P.conc, col, ep.ncol, vert,
                                 get_num_threads())
         mark_still(sediment_rows, P.x, P.u, P.u_mean, P.kind, P.phase, nlist.start, nlist.nbr,
                    col, bed_z, vert, self.depth, self.speed, self.eta_rest, P.still, P.e_mag,
                    P.eta)
 
-
-def moving(kind: np.ndarray, still: np.ndarray) -> np.ndarray:
-    """The rows the step integrates: fluid, not still."""
-    return np.nonzero((kind == FLUID) & (still == 0))[0].astype(np.int32)
