@@ -106,4 +106,3 @@ class StillBed:
         mark_still(sediment_rows, P.x, P.u, P.u_mean, P.kind, P.phase, nlist.start, nlist.nbr,
                    col, bed_z, vert, self.depth, self.speed, self.eta_rest, P.still, P.e_mag,
                    P.eta)
-
