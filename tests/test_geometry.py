@@ -46,6 +46,24 @@ def test_stacked_fills_of_half_spacings_do_not_overlap():
     assert (b.phase[b.kind == FLUID] == 1).sum() == 10 * 1  # one row of the 1.5
 
 
+def test_jitter_moves_the_fill_within_its_bound_the_same_in_every_build():
+    """particles.jitter moves each fill particle by at most jitter·l0 along each axis, the
+    walls not at all; the same seed gives the same start, another seed another one."""
+    fill = {"fluid": [{"min": [0, 0], "max": [0.5, 0.25]}],
+            "walls": [{"type": "tank", "min": [0, 0], "max": [1, 0.5]}]}
+    lattice = build_particles(base(**fill))
+    def jittered(seed):
+        return build_particles(base(particles={"l0": 0.05, "jitter": 0.2, "jitter_seed": seed},
+                                    **fill))
+    a, b, c = jittered(0), jittered(0), jittered(1)
+    f = lattice.kind == FLUID
+    d = np.abs(a.x - lattice.x)
+    assert d[~f].max() == 0.0
+    assert 0.9 * 0.2 * 0.05 < d[f].max() <= 0.2 * 0.05
+    np.testing.assert_array_equal(a.x, b.x)
+    assert np.abs(c.x - a.x)[f].max() > 0.0
+
+
 def test_polygon_fluid_and_polyline_wall():
     case = base(fluid=[{"shape": "polygon", "vertices": [[0, 0], [0.6, 0], [0, 0.6]]}],
                 walls=[{"type": "polyline", "points": [[-0.05, 0.0], [1.0, 0.0]], "side": "right"}])

@@ -23,7 +23,7 @@ from .particles import DUMMY, FLUID, SEDIMENT, WALL, WATER, Particles
 from .physics.diffusion import DELTA, classes, column_weight
 from .physics.effective_pressure import make_effective_pressure
 from .physics.eos import pressure_energy, tait_number_density
-from .physics.multiphase import material_state
+from .physics.multiphase import CORRECTED, EXTRAPOLATED, material_state
 from .physics.rheology import MuI, make_rheology
 from .physics.shifting import apply_shifts, shifts
 from .physics.still_bed import StillBed
@@ -162,9 +162,12 @@ class Model:
         self.conservative = case.physics.pressure_gradient == "conservative"
         # the enhanced scheme (physics/diffusion.py): no free-surface rule in the EOS
         self.enhanced = case.physics.scheme == "enhanced"
-        # the sweeps' copies with the extrapolated wall's factor, or without it
+        # the sweeps' copies with the extrapolated wall's factor or without it, the materials
+        # sweep's with the corrected velocity gradient or without it
         ext = self.wall_velocity.extrapolated
-        self._material_state = material_state.variant(ext)
+        self._material_state = material_state.variant(
+            (EXTRAPOLATED if ext else 0)
+            | (CORRECTED if ph.velocity_gradient == "corrected" else 0))
         self._predictor = stepping.predictor.variant(
             (stepping.DIFFUSIVE if self.enhanced else 0) | (stepping.EXTRAPOLATED if ext else 0))
         self.beta_eos = 0.0 if self.enhanced else case.physics.beta

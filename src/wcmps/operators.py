@@ -7,6 +7,8 @@ tests, diagnostics and output fields.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit, prange
 
@@ -104,6 +106,66 @@ def pair_velocity_difference(u, i, j, kind, dim, mirror, beta):
 
 
 ZERO9 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+ZERO6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+# The corrected gradient is applied where M's smallest eigenvalue is at least this: a full
+# support, the neighbours at most slid or squeezed (disordered bulk: 0.92 and above); the two
+# rows under a free surface (0.5 and 0.85 on a lattice) keep the operator as written, where
+# M's inverse would amplify a one-sided sum.
+MOMENT_MIN = 0.9
+
+
+@njit(inline="always", cache=True)
+def add_moment(m, w, rx, ry, rz):
+    """Add one pair to the moment matrix M = (D/n0) Σ r_ij ⊗ r_ij W_ij/|r_ij|² held as
+    (m00, m01, m02, m11, m12, m22); w is the factor (D/n0) W/r² (§4.4 [C])."""
+    m00, m01, m02, m11, m12, m22 = m
+    ax, ay, az = rx * w, ry * w, rz * w
+    return (m00 + rx * ax, m01 + rx * ay, m02 + rx * az, m11 + ry * ay, m12 + ry * az,
+            m22 + rz * az)
+
+
+@njit(inline="always", cache=True)
+def renormalised(g, m, dim):
+    """M⁻¹ G, the velocity gradient exact for a linear field in any arrangement of the
+    neighbours (Randles & Libersky 1996; the corrected MPS gradient of Khayyer & Gotoh), where
+    M's smallest eigenvalue is at least ``MOMENT_MIN``; G unchanged elsewhere. G[a, b] =
+    Σ r_a Δu_b (…), M as ``add_moment`` sums it; in 2D m02 = m12 = 0 and m22 is taken as
+    1."""
+    m00, m01, m02, m11, m12, m22 = m
+    if dim == 2:
+        m02, m12, m22 = 0.0, 0.0, 1.0
+        h = 0.5 * (m00 - m11)
+        low = 0.5 * (m00 + m11) - math.sqrt(h * h + m01 * m01)
+    else:  # the symmetric 3 × 3 eigenvalue in closed form (Smith 1961)
+        t = (m00 + m11 + m22) / 3.0
+        off = m01 * m01 + m02 * m02 + m12 * m12
+        d0, d1, d2 = m00 - t, m11 - t, m22 - t
+        s = math.sqrt((d0 * d0 + d1 * d1 + d2 * d2 + 2.0 * off) / 6.0)
+        if s > 0.0:
+            det = (d0 * (d1 * d2 - m12 * m12) - m01 * (m01 * d2 - m12 * m02)
+                   + m02 * (m01 * m12 - d1 * m02))
+            r = min(1.0, max(-1.0, 0.5 * det / (s * s * s)))
+            low = t + 2.0 * s * math.cos(math.acos(r) / 3.0 + 2.0 * math.pi / 3.0)
+        else:
+            low = t
+    if low < MOMENT_MIN:
+        return g
+    # the inverse of the symmetric M by cofactors
+    c00 = m11 * m22 - m12 * m12
+    c01 = m02 * m12 - m01 * m22
+    c02 = m01 * m12 - m02 * m11
+    c11 = m00 * m22 - m02 * m02
+    c12 = m01 * m02 - m00 * m12
+    c22 = m00 * m11 - m01 * m01
+    q = 1.0 / (m00 * c00 + m01 * c01 + m02 * c02)
+    g00, g01, g02, g10, g11, g12, g20, g21, g22 = g
+    i00, i01, i02, i11, i12, i22 = c00 * q, c01 * q, c02 * q, c11 * q, c12 * q, c22 * q
+    return (i00 * g00 + i01 * g10 + i02 * g20, i00 * g01 + i01 * g11 + i02 * g21,
+            i00 * g02 + i01 * g12 + i02 * g22,
+            i01 * g00 + i11 * g10 + i12 * g20, i01 * g01 + i11 * g11 + i12 * g21,
+            i01 * g02 + i11 * g12 + i12 * g22,
+            i02 * g00 + i12 * g10 + i22 * g20, i02 * g01 + i12 * g11 + i22 * g21,
+            i02 * g02 + i12 * g12 + i22 * g22)
 
 
 @njit(inline="always", cache=True)

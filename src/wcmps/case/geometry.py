@@ -356,6 +356,10 @@ def build_particles(case: Case, file: str = "<case>") -> Built:
         xb, kb, wb = xb[first], kb[first], wb[first]
     xf = np.concatenate(fluid_x)
     uf = np.concatenate(fluid_u)
+    pc = case.particles
+    if pc.jitter > 0.0:
+        rng = np.random.default_rng(pc.jitter_seed)
+        xf = xf + rng.uniform(-pc.jitter, pc.jitter, xf.shape) * l0
     if case.inflow or case.outflow:
         # open boundaries (method.md §14): their checks, and the inflow buffers after the
         # walls (ids: fill, walls, buffers)

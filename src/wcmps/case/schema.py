@@ -107,6 +107,13 @@ class ParticlesCfg(Model):
     boundary_layers: Annotated[Int, Field(ge=1)] | None = Field(
         None, description="Wall + dummy layers; default ceil(r_e / l0) (method.md §13.1)."
     )
+    jitter: Annotated[Float, Field(ge=0, le=0.25)] = Field(
+        0.0, description="[C] A disordered start: each fill particle moved from its lattice "
+        "point by a random offset of up to jitter·l0 along each axis, the same in every run "
+        "(seeded by jitter_seed). At most 0.25, so that no particle leaves its fill or comes "
+        "closer than l0/2 to another."
+    )
+    jitter_seed: Annotated[Int, Field(ge=0)] = Field(0, description="Seed of the jitter.")
 
 
 class Material(Model):
@@ -274,6 +281,16 @@ class Physics(Model):
     wall_roughness: PositiveFloat | None = Field(
         None, description="Roughness k_s (m) of the rough wall law (§13.5); default 2.5 d_s of "
         "[materials.sediment]."
+    )
+    velocity_gradient: Literal["standard", "corrected"] = Field(
+        "standard", description="[C] The velocity gradient of the strain rate (§4.4, §7): the "
+        "gradient operator as written, or renormalised by each particle's moment matrix "
+        "M = (D/n0) Σ r_ij⊗r_ij W_ij/|r_ij|² (Randles & Libersky 1996; Khayyer & Gotoh's "
+        "corrected MPS), exact for a linear field however the neighbours lie, applied where "
+        "every eigenvalue of M is at least 0.9 (a full support: not the two rows under a free "
+        "surface). Layers sliding over one another give M ≠ I by 1-2 %, which the operator "
+        "as written turns into a shear rate as much too low, and μ(I) near μ1 into a flow ten "
+        "times as much too slow (docs/validation.md, granular_incline)."
     )
     strain_rate: Literal["full", "deviatoric"] = Field(
         "full", description="[C] |E| from E, or from its deviatoric part to suppress "

@@ -11,8 +11,9 @@ from numba import njit, prange
 from ..kernel import support, weight
 from ..neighbors import pair_vector
 from ..specialize import by_geometry
-from ..operators import (ZERO9, add_velocity_gradient, pair_velocity_difference,
-                         strain_magnitude, wall_factor, wall_frame)
+from ..operators import (ZERO6, ZERO9, add_moment, add_velocity_gradient,
+                         pair_velocity_difference, renormalised, strain_magnitude, wall_factor,
+                         wall_frame)
 
 FLUID = 0
 SEDIMENT = 1
@@ -28,15 +29,18 @@ def blended_density(conc, rho_sat, rho_w):
 
 @njit(inline="always", cache=True)
 def _material_rows(rows, x, u, p, kind, phase, start, nbr, re, n0, dim, box, periodic, wrap,
-                   mirror, frame, extrapolated, deviatoric, rho_sat, rho_w, e_mag, conc, p_smooth,
-                   rho):
-    # ``extrapolated``, a constant of each compiled copy: the wall pairs' β_ij of ``frame``
-    # (boundaries/wall_velocity.py), whose rows the other copies do not read
+                   mirror, frame, terms, deviatoric, rho_sat, rho_w, e_mag, conc, p_smooth, rho):
+    # ``terms``, a constant of each compiled copy: with EXTRAPOLATED the wall pairs' β_ij of
+    # ``frame`` (boundaries/wall_velocity.py), whose rows the other copies do not read; with
+    # CORRECTED the gradient renormalised by the moment matrix (operators.renormalised)
+    extrapolated = terms & EXTRAPOLATED
+    corrected = terms & CORRECTED
     re2 = re * re
     cg = dim / n0
     for k in prange(rows.shape[0]):
         i = rows[k]
         g = ZERO9
+        mm = ZERO6
         fr = wall_frame(frame, i) if extrapolated else (1.0, 0.0, 0.0, 0.0)
         sw = 0.0
         ss = 0.0
@@ -48,11 +52,16 @@ def _material_rows(rows, x, u, p, kind, phase, start, nbr, re, n0, dim, box, per
             w = weight(math.sqrt(r2), re)
             beta = wall_factor(fr, rx, ry, rz) if extrapolated else 1.0
             ux, uy, uz = pair_velocity_difference(u, i, j, kind, dim, mirror, beta)
-            g = add_velocity_gradient(g, ux, uy, uz, cg * w / r2, rx, ry, rz)
+            wg = cg * w / r2
+            g = add_velocity_gradient(g, ux, uy, uz, wg, rx, ry, rz)
+            if corrected:
+                mm = add_moment(mm, wg, rx, ry, rz)
             wf = w if kind[j] == FLUID else 0.0
             sw += wf
             sp += wf * p[j]
             ss += wf if phase[j] == SEDIMENT else 0.0
+        if corrected:
+            g = renormalised(g, mm, dim)
         e_mag[i] = strain_magnitude(g, dim, deviatoric)
         if sw > 0.0:
             conc[i] = ss / sw
@@ -64,7 +73,10 @@ def _material_rows(rows, x, u, p, kind, phase, start, nbr, re, n0, dim, box, per
             rho[i] = blended_density(conc[i], rho_sat, rho_w)
 
 
-def _material_state(D, WRAP, EXTRAPOLATED):
+EXTRAPOLATED, CORRECTED = 1, 2  # the terms of a material_state copy, or-ed
+
+
+def _material_state(D, WRAP, TERMS):
     @njit(parallel=True, fastmath=True, cache=True)
     def material_state(rows, x, u, p, kind, phase, start, nbr, re, n0, dim, box, periodic,
                        mirror, frame, deviatoric, rho_sat, rho_w, e_mag, conc, p_smooth, rho):
@@ -79,12 +91,15 @@ def _material_state(D, WRAP, EXTRAPOLATED):
         all rows skipping the others, shares the work evenly between threads, since a spatial
         sort puts the bed in one block of rows. Compiled with the dimension and periodicity
         constant, like the sweeps of ``stepping``. Wall neighbours enter the velocity gradient
-        with their own velocity or the mirror; ``material_state.variant(True)`` scales their
-        differences by β_ij of ``frame`` (the extrapolated wall), the other does not read it."""
+        with their own velocity or the mirror; ``material_state.variant(EXTRAPOLATED)`` scales
+        their differences by β_ij of ``frame`` (the extrapolated wall), the others do not read
+        it; ``variant(CORRECTED)`` (or-ed with EXTRAPOLATED) renormalises the velocity gradient
+        by the moment matrix (``physics.velocity_gradient = "corrected"``)."""
         _material_rows(rows, x, u, p, kind, phase, start, nbr, re, n0, D, box, periodic, WRAP,
-                       mirror, frame, EXTRAPOLATED, deviatoric, rho_sat, rho_w, e_mag, conc,
+                       mirror, frame, TERMS, deviatoric, rho_sat, rho_w, e_mag, conc,
                        p_smooth, rho)
     return material_state
 
 
-material_state = by_geometry(_material_state, (False, True))
+material_state = by_geometry(_material_state, (0, EXTRAPOLATED, CORRECTED,
+                                                EXTRAPOLATED | CORRECTED))

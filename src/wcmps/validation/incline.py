@@ -9,7 +9,10 @@ tanθ, I is uniform, and u(y) is the Bagnold profile of ``bagnold``.
 Each run starts from that profile (every row of the fill moves at the exact speed of its
 centre) and is judged over its last second: the row-averaged profile against the exact one
 (L2 relative to the exact profile's RMS), the surface speed (the top row's mean), and the
-kinetic energy's change over that second (steady: within 2 %). Near the friction limit the
+kinetic energy's change over that second (steady: within 2 %, from a straight-line fit).
+Every layer is 20 rows deep (the 20 mm ones at half the case's spacing). Two more start from
+the profile with every particle moved at random (``particles.jitter``), so that the particles
+leave their rows, and run 12 s; two at the case's spacing, 10 rows deep, are reported only. Near the friction limit the
 solution is stiff: dI/I ≈ 8–12 dμ/μ for the beads here, so a percent of error in the stress
 the discrete operators carry moves the shear rate by about ten (docs/validation.md).
 """
@@ -26,9 +29,17 @@ from ..analysis.plots import overlay
 from ..particles import FLUID
 
 LENGTH = 0.04  # the periodic length of the case file (20 l0 at 2 mm)
-# (θ in degrees, depth h in m): the shipped case first, then the others of the full run
+# (θ in degrees, depth h in m): the shipped case first, then the others of the full run.
+# Every judged layer has as many rows as the shipped one (the 20 mm ones at half the case's
+# l0): the rows within r_e of the free surface shear too little (docs/validation.md), a share
+# of the layer that halves with the spacing.
 RUNS = ((23.0, 0.04), (25.0, 0.04), (23.0, 0.02), (25.0, 0.02))
 END, QUICK_END = 3.0, 1.0
+# From a disordered start (particles.jitter) the particles leave their rows within seconds;
+# these runs show the flow steady after that, judged over their last second like the others
+JITTERED, JITTER, JITTERED_END = ((23.0, 0.04), (25.0, 0.04)), 0.05, 12.0
+# reported, not judged: the 20 mm layers at the case's l0, 10 rows deep
+COARSE = ((23.0, 0.02), (25.0, 0.02))
 
 
 def inertial_number(theta: float, mu1: float, mu2: float, i0: float) -> float:
@@ -102,14 +113,19 @@ def judge(mon: ProfileMonitor, theta: float, sed, l0: float) -> dict:
     us_exact = float(bagnold(h - 0.5 * l0, h, theta, sed))
     us = float(np.mean(mon.surface))
     ke = np.asarray(mon.energy)
+    # the change over the last second from a straight line through its samples: the
+    # disordered runs' kinetic energy wanders by a few percent between samples about a
+    # steady mean, which the end points alone would take for a trend
+    t = np.arange(len(ke)) * mon.EVERY
+    trend = np.polyfit(t, ke, 1)[0] * (t[-1] - t[0]) / ke.mean()
     return {
         "profile_l2_rel": metric(float(np.sqrt(np.mean((prof[held] - exact[held]) ** 2)
                                                / np.mean(exact[held] ** 2))), 0.10)
         | {"rows_left_empty": int((~held).sum())},
         "surface_speed_rel_error": metric(abs(us / us_exact - 1), 0.10)
         | {"simulated": us, "exact": us_exact},
-        "kinetic_energy_change_last_second": metric(abs(ke[-1] / ke[0] - 1), 0.02)
-        | {"signed": float(ke[-1] / ke[0] - 1)},
+        "kinetic_energy_change_last_second": metric(abs(trend), 0.02)
+        | {"signed": float(trend), "end_to_end": float(ke[-1] / ke[0] - 1)},
         "shear_rate_bottom_rows_over_exact": {
             "value": float(np.mean(np.diff(prof[:4]) / np.diff(exact[:4])))},
         "profile": {"y": yc[held].tolist(), "simulated": prof[held].tolist(),
@@ -132,28 +148,49 @@ def quick() -> list[str]:
 
 def evaluate(sim, out: Path, quick: bool) -> dict:
     """The shipped run (θ = 23°, h = 40 mm) and, in a full validation, the other three of
-    ``RUNS``; each judged by ``judge``."""
+    ``RUNS``, the two of ``JITTERED`` and, reported only, the two of ``COARSE``; each
+    measured by ``judge``."""
     from .registry import simulate
 
     m = sim.model
     sed = m.case.materials.sediment
     results = {}
     series = []
-    for k, (deg, h) in enumerate(RUNS[:1] if quick else RUNS):
+    # (θ, h, l0, how: "" judged from the profile, "jittered", or "coarse": reported only)
+    runs = [(deg, h, m.l0 * h / RUNS[0][1], "") for deg, h in (RUNS[:1] if quick else RUNS)]
+    if not quick:
+        runs += [(deg, h, m.l0, "jittered") for deg, h in JITTERED]
+        runs += [(deg, h, m.l0, "coarse") for deg, h in COARSE]
+    for k, (deg, h, l0, how) in enumerate(runs):
         th = math.radians(deg)
+        name = f"{deg:g}deg_{h * 1000:g}mm" + (f"_{how}" if how else "")
         if k == 0:
             mon = sim.on_step
         else:
             mon = ProfileMonitor(h)
-            simulate(Path(sim.file), out / f"theta{deg:g}_h{h * 1000:g}mm",
-                     sim.overrides + overrides(deg, h, m.l0, END, sed), mon)
-        r = judge(mon, th, sed, m.l0)
-        results[f"{deg:g}deg_{h * 1000:g}mm"] = r
+            sets = [f"particles.l0={l0!r}"] + overrides(
+                deg, h, l0, JITTERED_END if how == "jittered" else END, sed)
+            if how == "jittered":
+                sets.append(f"particles.jitter={JITTER}")
+            folder = f"theta{deg:g}_h{h * 1000:g}mm" + (f"_{how}" if how else "")
+            simulate(Path(sim.file), out / folder, sim.overrides + sets, mon)
+        r = judge(mon, th, sed, l0)
+        if how == "coarse":
+            for v in r.values():
+                v.pop("pass", None)
+        r["rows"] = {"value": round(h / l0)}
+        results[name] = r
         y = np.asarray(r["profile"]["y"])
-        series += [{"x": y, "y": np.asarray(r["profile"]["simulated"]), "style": f"C{k}-",
-                    "label": f"wcmps θ = {deg:g}°, h = {h * 1000:g} mm"},
-                   {"x": y, "y": np.asarray(r["profile"]["exact"]), "style": f"C{k}--",
-                    "label": "μ(I), exact (dashed)" if k == 0 else "_nolegend_"}]
+        colour = RUNS.index((deg, h))  # the other runs dotted in their (θ, h)'s colour
+        label = {"": "", "jittered": f", jittered start, {JITTERED_END:g} s",
+                 "coarse": f", {round(h / l0)} rows"}[how]
+        series += [{"x": y, "y": np.asarray(r["profile"]["simulated"]),
+                    "style": f"C{colour}" + (":" if how else "-"),
+                    "label": f"wcmps θ = {deg:g}°, h = {h * 1000:g} mm{label}"}]
+        if not how:  # the exact profile is drawn once for each (θ, h)
+            series.append({"x": y, "y": np.asarray(r["profile"]["exact"]),
+                           "style": f"C{colour}--",
+                           "label": "μ(I), exact (dashed)" if k == 0 else "_nolegend_"})
     overlay(out / "profiles.png", "Steady granular flow down an incline", "y (m)", "u (m/s)",
             series)
     metrics = {}
