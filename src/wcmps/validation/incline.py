@@ -12,9 +12,10 @@ centre) and is judged over its last second: the row-averaged profile against the
 kinetic energy's change over that second (steady: within 2 %, from a straight-line fit).
 Every layer is 20 rows deep (the 20 mm ones at half the case's spacing). Two more start from
 the profile with every particle moved at random (``particles.jitter``), so that the particles
-leave their rows, and run 12 s; two at the case's spacing, 10 rows deep, are reported only. Near the friction limit the
-solution is stiff: dI/I ≈ 8–12 dμ/μ for the beads here, so a percent of error in the stress
-the discrete operators carry moves the shear rate by about ten (docs/validation.md).
+leave their rows, and run 12 s; two at the case's spacing, 10 rows deep, are reported only.
+Near the friction limit the solution is stiff: dI/I ≈ 8–12 dμ/μ for the beads here, so a
+percent of error in the stress the discrete operators carry moves the shear rate by about
+ten (docs/validation.md).
 """
 
 from __future__ import annotations
