@@ -760,7 +760,8 @@ CASES: dict[str, Validation] = {
         monitor=overfall.SandMonitor),
     "granular_incline": Validation(
         "Steady dense granular flow down a rough incline vs the exact mu(I) (Bagnold) "
-        "profile, at 23 and 25 degrees and 20 and 40 mm deep, from the exact profile",
+        "profile, at 23 and 25 degrees and 20 and 40 mm deep (20 rows each), from the exact "
+        "profile and, 40 mm deep, from a jittered one",
         "granular_incline.toml", incline.evaluate, incline.quick, incline.setup,
         incline.monitor_for_shipped_run),
     "seawall_scour": Validation(
