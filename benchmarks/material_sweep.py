@@ -38,18 +38,13 @@ def main() -> None:
     m = Model(case, str(file))
     for _ in range(20):
         m.step()
-    P, g, ph = m.particles, m.grid, case.physics
-    ext = multiphase.EXTRAPOLATED if ph.wall_velocity == "extrapolated" else 0
+    ext = multiphase.EXTRAPOLATED if m.wall_velocity.extrapolated else 0
     copies = {"as written": ext, "corrected": ext | multiphase.CORRECTED}
 
     def call(terms: int) -> float:
+        sweep = multiphase.material_state.variant(terms)
         t = time.perf_counter()
-        multiphase.material_state.variant(terms)(
-            m.moving_sediment_rows, P.x, P.u, P.p, P.kind, P.phase, m.nlist.start,
-            m.nlist.nbr, m.re, m.n0, m.dim, g.box, g.periodic,
-            ph.wall_strain_rate == "mirrored", m.wall_velocity.frames(m),
-            ph.strain_rate == "deviatoric", m.rho_sat, m.water.density, P.e_mag, P.conc,
-            P.p_s, P.rho)
+        m.material_sweep(m.moving_sediment_rows, sweep)
         return time.perf_counter() - t
 
     best = {}
@@ -59,7 +54,7 @@ def main() -> None:
     for _ in range(a.calls):
         for name, terms in copies.items():
             best[name] = min(best[name], call(terms))
-    print(f"{file.name}: {P.n} particles, {len(m.moving_sediment_rows)} grains swept, "
+    print(f"{file.name}: {m.particles.n} particles, {len(m.moving_sediment_rows)} grains swept, "
           f"{a.threads} thread(s), best of {a.calls}: "
           + ", ".join(f"{k} {v * 1e3:.3f} ms" for k, v in best.items()))
 

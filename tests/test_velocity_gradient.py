@@ -61,8 +61,9 @@ def test_the_corrected_gradient_is_exact_for_a_linear_field_on_a_disordered_arra
 @pytest.mark.parametrize("dim", [2, 3])
 def test_the_corrected_gradient_keeps_the_operator_as_written_at_a_free_surface(dim):
     """Where the support is cut by the surface (M's smallest eigenvalue below 0.9: the
-    outermost two layers of a lattice) the corrected copy gives the operator as written, to
-    the bit; on the lattice's inside both are exact."""
+    outermost two layers of a lattice) the corrected copy gives the operator as written (to
+    rounding: the compiler orders the two copies' sums differently); on the lattice's inside
+    both are exact."""
     m, A, inner = _block(dim, "corrected", 0.0)
     plain, _, _ = _block(dim, "standard", 0.0)
     P, Q = m.particles, plain.particles

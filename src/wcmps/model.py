@@ -562,14 +562,9 @@ class Model:
         ``for_output`` also fills the water particles' fields when the step does not need
         them (Newtonian water without SPS); the results of the step are the same either way.
         """
-        P, g, ph = self.particles, self.grid, self.case.physics
+        P = self.particles
         water_too = for_output or self.rheology.needs_strain_rate or self.sps is not None
-        self._material_state(self.moving_rows if water_too else self.moving_sediment_rows,
-                             P.x, P.u, P.p,
-                             P.kind, P.phase, self.nlist.start, self.nlist.nbr, self.re, self.n0,
-                             self.dim, g.box, g.periodic, ph.wall_strain_rate == "mirrored",
-                             self.wall_velocity.frames(self), ph.strain_rate == "deviatoric",
-                             self.rho_sat, self.water.density, P.e_mag, P.conc, P.p_s, P.rho)
+        self.material_sweep(self.moving_rows if water_too else self.moving_sediment_rows)
         if water_too:  # otherwise the water's η is the constant set at start
             self.rheology.effective_viscosity(P.e_mag, P.kind, P.phase, P.eta)
         if self.mu_i is not None:
@@ -578,6 +573,16 @@ class Model:
             self.mu_i.effective_viscosity(P, wet, self.moving_sediment_rows)
         if self.sps is not None:
             self.sps.add(P)
+
+    def material_sweep(self, rows, sweep=None) -> None:
+        """|E|, C, p̃ and ρ of ``rows`` (physics/multiphase.py) by the model's copy of the
+        materials sweep, or by ``sweep``, another copy of it (benchmarks/material_sweep.py)."""
+        P, g, ph = self.particles, self.grid, self.case.physics
+        (sweep or self._material_state)(
+            rows, P.x, P.u, P.p, P.kind, P.phase, self.nlist.start, self.nlist.nbr, self.re,
+            self.n0, self.dim, g.box, g.periodic, ph.wall_strain_rate == "mirrored",
+            self.wall_velocity.frames(self), ph.strain_rate == "deviatoric", self.rho_sat,
+            self.water.density, P.e_mag, P.conc, P.p_s, P.rho)
 
     def _blowup_message(self) -> str:
         P = self.particles
